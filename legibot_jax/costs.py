@@ -33,6 +33,12 @@ from legibot_jax.types import PlannerConfig, Scene, Weights
 
 #: Cap on the distance ratio h(q) in C_Sim (h grows without bound as q nears an unintended goal).
 H_MAX = 3.0
+#: Temperature of C_Sim's confidence gate (:func:`sim_cost`), m of observer log-odds.
+CONFIDENCE_SCALE = 0.1
+#: Distance before the arrival radius over which the desired obstacle clearance tapers to 0, m.
+GOAL_TAPER = 0.5
+#: Clearance between a walking person and the expected path below which C_Sim fades out, m.
+WALKER_RANGE = 1.0
 #: Length scale of the proximity weight in :func:`approach_cost`, m.
 APPROACH_LENGTH = 0.5
 #: Smoothing of velocity norms inside cosines, m/s: near-zero velocities (an expected path that
@@ -171,13 +177,23 @@ def goal_cost(path, scene, weights, ctx, config, exact=False):
 def obstacle_cost(path, scene, weights, ctx, config, exact=False):
     r"""Closest distance to obstacles on a squared hinge at the desired clearance c₀.
 
-    .. math:: C_{obs} = \sum_{t=1}^{T}\sum_{o} [\,c_0 - c_o(\xi_t)\,]_+^2
+    .. math:: C_{obs} = \sum_{t=1}^{T}\sum_{o} [\,c_0 s(\xi_t) - c_o(\xi_t)\,]_+^2,\qquad
+              s(q) = \mathrm{smoothstep}\big((d(q, G) - d_{arrive}) / \ell_G\big),\ \ell_G = 0.5\,\mathrm{m}
 
     where :math:`c_o` is the clearance between the robot's disc and obstacle o
-    (circles moving at constant velocity, walls, distance grid).
+    (circles moving at constant velocity, walls, distance grid). The desired clearance tapers to 0 over
+    the last ``GOAL_TAPER`` before the arrival radius: serving a table means coming close to it, and
+    with the full margin the robot stalls just outside ``arrive_distance`` whenever the perceived
+    table looks a few centimetres larger than it is. Contact (c < 0) is penalised everywhere.
     """
-    return sum(jnp.sum(_hinge(weights.clearance - c[1:], exact) ** 2)
-               for c in clearances(path, scene, config.dt))
+    x = jnp.clip((safe_norm(path[1:] - ctx.goal) - scene.arrive_distance) / GOAL_TAPER, 0.0, 1.0)
+    c0 = weights.clearance * x * x * (3.0 - 2.0 * x)  # (T,)
+    total = 0.0
+    for c in clearances(path, scene, config.dt):
+        c = c[1:]
+        c0_b = c0.reshape(c0.shape + (1,) * (c.ndim - 1))
+        total = total + jnp.sum(_hinge(c0_b - c, exact) ** 2)
+    return total
 
 
 def approach_cost(path, scene, weights, ctx, config, exact=False):
@@ -268,6 +284,31 @@ def early_weights(n: int, early: jax.Array) -> jax.Array:
     return (1.0 - early) + early * 2.0 * (n - t + 1) / (n + 1)
 
 
+def observer_log_odds(points: jax.Array, scene: Scene) -> jax.Array:
+    r"""How far the textbook observer's belief favours G* over each goal, in metres of progress.
+
+    For the Bayesian observer of Dragan & Srinivasa (2013) with path-length cost, watching since the
+    delivery's origin S (``scene.origin_xy``),
+
+    .. math:: \Lambda_G(q) = \frac{1}{\beta}\log\frac{P(G^*\mid\xi_{S\to q})}{P(G\mid\xi_{S\to q})}
+              = \big[d(q, G) - d(S, G)\big] - \big[d(q, G^*) - d(S, G^*)\big]
+
+    (uniform prior). Zero at S and for G = G*; bounded above by :math:`|G^* - G| - d(S, G) + d(S, G^*)`.
+
+    Args:
+        points: ``(*, 2)``.
+        scene: Goals, target and origin.
+
+    Returns:
+        ``(G, *)`` metres.
+    """
+    goals = scene.goals.reshape(scene.goals.shape[:1] + (1,) * (points.ndim - 1) + (2,))
+    g_star = scene.goals[scene.target]
+    to_goal = safe_norm(points[None] - goals) - safe_norm(scene.origin_xy - scene.goals).reshape(goals.shape[:-1])
+    to_star = safe_norm(points - g_star) - safe_norm(scene.origin_xy - g_star)
+    return to_goal - to_star[None]
+
+
 def sim_cost(path, scene, weights, ctx, config, exact=False):
     r"""C_Sim of Eq. 2 with the legibility-aware similarity of Eq. 7.
 
@@ -278,52 +319,103 @@ def sim_cost(path, scene, weights, ctx, config, exact=False):
         C_{Sim} = \sum_{G \ne G^*} Sim(\xi, \tilde\xi^G) - Sim(\xi, \tilde\xi^{G^*}),\qquad
         Sim(\xi, \tilde\xi^G) = \sum_{t} v(q_t)\, h_G(q_t)\, \cos(\dot\xi_t, \dot{\tilde\xi}^G_t)
 
-    with :math:`h_G(q) = d(q, G^*) / \max(d(q, G), h_{floor})` (smoothly floored),
-    :math:`h_{G^*} = 1`, and v the target observer's visibility (Eq. 4–5; 1 when
-    the scene has no observer). We implement
+    with :math:`h_G(q) = d(q, G^*) / \max(d(q, G), h_{floor})` (smoothly floored) and v the target
+    observer's visibility (Eq. 4–5; 1 when the scene has no observer). We implement
 
     .. math::
 
-        C_{Sim} = \sum_t g_t w_t \Big[v(q_t)\, S_t + (1 - v(q_t))\, S^{max}_t\Big],\quad
-        S_t = \frac{1}{N}\sum_{G \ne G^*} h_G(q_t) [\cos_{G,t}]_+ + 1 - \cos_{G^*,t},\quad
-        S^{max}_t = \frac{1}{N}\sum_{G \ne G^*} h_G(q_t) + 2
+        C_{Sim} = s \sum_t g_t w_t \frac{1}{N}\sum_{G \ne G^*} k_G\, h_G(q_t)
+                  \Big[v(q_t)\big([\cos_{G,t}]_+ + 1 - \cos_{G^*,t}\big) + 3\,(1 - v(q_t))\Big]
 
-    which equals the paper's up to the constant T while the robot travels
-    (g = 1) and moves toward the other goals' directions. The three changes
-    make the cost bounded below, so that it cannot be gamed in closed loop:
+    where :math:`\cos_{G,t} = \cos(\dot\xi_t, e_{G,t})` against the direction :math:`e_{G,t}` the
+    observer expects toward G. With ``config.sim_reference == "goal"`` (default) that is the straight
+    line from the waypoint itself, :math:`e_{G,t} = (G - q_t)/\lVert G - q_t\rVert` (the gradient of
+    the textbook observer's cost-to-go); with ``"path"`` it is the paper's time-aligned expected
+    path velocity :math:`\dot{\tilde\xi}^G_t` predicted from the robot's position.
 
-    * :math:`g_t` = :func:`travel_gate` switches the terms off on arrival, and
-      since the target part is a penalty :math:`1 - v\cos` (not a reward
-      :math:`-v\cos`), arriving lowers the cost instead of forfeiting reward;
-    * the N unintended goals are averaged, not summed, and h is capped at ``H_MAX``: a target between
-      two others (any approach looks like both) would otherwise make retreating as cheap as approaching;
-    * :math:`[\cos]_+` for unintended goals: similarity is penalised, but moving
-      *away* from them earns nothing (otherwise the robot orbits outside the
-      arrival radius to collect reward);
-    * motion the target observer cannot see (v = 0) gets the worst penalty S^max: hiding from the
-      observer is never cheaper than moving legibly in view (with the paper's v·Sim it is, whenever
-      the robot is nearer an unintended goal than the target, h > 1).
+    Departures from the paper, each fixing a failure seen in closed loop:
+
+    * h weights the *pair* (unintended G against G*) of each step, not only the unintended part.
+      With h on one side only, the per-step optimum turns toward G* when the target is the nearer
+      goal (h < 1: the robot barely deviates) and away from both when it is the farther one
+      (h > 1: long detours). Weighted as a pair, the step's optimum is always the direction that
+      separates the two goals fastest, and h says how much the step matters;
+    * :math:`k_G = \sigma\big((c - \Lambda_G(q_0))/0.1\,\mathrm{m}\big)` (:func:`observer_log_odds`
+      at the robot's position, ``c = weights.sim_confident``) fades the pair out once the observer
+      watching since the delivery's origin already tells G* from G: the robot stops exaggerating
+      when its intent is clear, instead of paying path length for legibility it no longer needs;
+    * s = :func:`walker_gate` fades the term out while a walking person comes close to the expected
+      path to G*: avoiding them comes first;
+    * :math:`g_t` = :func:`travel_gate` switches the terms off on arrival, and since the target
+      part is a penalty :math:`1 - \cos` (not a reward :math:`-\cos`), arriving lowers the cost;
+    * the N unintended goals are averaged, not summed, and h is capped at ``H_MAX``;
+    * :math:`[\cos]_+` for unintended goals: moving *away* from them earns nothing (otherwise the
+      robot orbits outside the arrival radius to collect reward);
+    * motion the target observer cannot see (v = 0) gets the worst penalty, 3h: hiding from the
+      observer is never cheaper than moving legibly in view.
 
     Steps are also weighted by :func:`early_weights` (``weights.sim_early``).
+
+    Args:
+        path: ``(w+1, 2)``.
+        scene, weights, config: As for every term.
+        ctx: ``ctx.expected`` ``(G, w+1, 2)`` expected paths (their speed, and with
+            ``sim_reference == "path"`` their direction).
+        exact: Hard visibility and hinges (report) or their surrogates (optimise).
+
+    Returns:
+        ``()``.
     """
     v = velocities(path, config.dt)  # (T, 2)
     ve = (ctx.expected[:, 1:] - ctx.expected[:, :-1]) / config.dt  # (G, T, 2)
     q = path[1:]
+    if config.sim_reference == "goal":  # the expected heading from q_t itself, at the expected path's speed
+        to_goal = scene.goals[:, None] - q[None]  # (G, T, 2)
+        ve = to_goal / safe_norm(to_goal)[..., None] * safe_norm(ve)[..., None]
     obs, has_obs = target_observer(scene)
     vis = jnp.where(has_obs, visibility(q, obs, config.vis_sharpness, exact), 1.0)  # (T,)
     d_star = safe_norm(q - scene.goals[scene.target])  # (T,)
     d_g = safe_norm(q[None] - scene.goals[:, None])  # (G, T)
-    h = d_star[None] / jnp.sqrt(d_g * d_g + config.h_floor ** 2)
+    h = jnp.minimum(d_star[None] / jnp.sqrt(d_g * d_g + config.h_floor ** 2), H_MAX)  # (G, T)
     is_target = jnp.arange(scene.goals.shape[0]) == scene.target
+    other = ~is_target & scene.goal_mask  # (G,)
+    n_other = jnp.maximum(jnp.sum(other), 1)
+    confident = observer_log_odds(scene.robot_xy, scene)  # (G,)
+    k = jnp.where(other, jax.nn.sigmoid((weights.sim_confident - confident) / CONFIDENCE_SCALE), 0.0)
     cos = cosine(v[None], ve)  # (G, T)
-    other = ~is_target[:, None] & scene.goal_mask[:, None]
-    n_other = jnp.maximum(jnp.sum(other[:, 0]), 1)
-    h = jnp.minimum(h, H_MAX)
-    others = jnp.sum(jnp.where(other, h * _hinge(cos, exact, eps=0.05), 0.0), axis=0) / n_other  # (T,)
-    seen = others + 1.0 - cos[scene.target]  # legibility penalty of visible motion, in [0, worst]
-    worst = jnp.sum(jnp.where(other, h, 0.0), axis=0) / n_other + 2.0
+    seen = _hinge(cos, exact, eps=0.05) + 1.0 - cos[scene.target][None]  # (G, T), in [0, 3]
+    pair = vis[None] * seen + (1.0 - vis[None]) * 3.0
+    step = jnp.sum(k[:, None] * h * pair, axis=0) / n_other  # (T,)
     gate = travel_gate(q, scene, exact) * early_weights(q.shape[0], weights.sim_early)
-    return jnp.sum(gate * (vis * seen + (1.0 - vis) * worst))
+    return walker_gate(scene, ctx.expected[scene.target], config) * jnp.sum(gate * step)
+
+
+def walker_gate(scene: Scene, reference: jax.Array, config: PlannerConfig) -> jax.Array:
+    r"""Safety first: 0 while a walking person comes close to the reference path, 1 otherwise.
+
+    .. math:: s = \mathrm{smoothstep}\big(\min_{t, o\ \mathrm{moving}} c_o(\tilde\xi^{G^*}_t) / \ell_s\big),\quad
+              \ell_s = ``WALKER_RANGE``
+
+    with :math:`c_o` the clearance to person o predicted at constant velocity (circles faster than
+    0.05 m/s) along the expected path to G*. It scales C_Sim: while someone walks across the robot's way,
+    the plan is the task-optimal avoidance, and legibility resumes once they have passed. It depends on
+    the scene only (not on the optimised path), so it neither pulls the robot toward people nor biases
+    the choice between starts.
+
+    Args:
+        scene: Scene (moving circles).
+        reference: ``(w+1, 2)`` the expected path to G*.
+        config: Static config (Δt).
+
+    Returns:
+        ``()`` in [0, 1].
+    """
+    dc, _, _ = clearances(reference, scene, config.dt)  # (w+1, C)
+    speed = safe_norm(scene.circle_vel)
+    moving = scene.circle_mask & (speed > 0.05)
+    near = jnp.min(jnp.where(moving[None], dc, 100.0))
+    x = jnp.clip(near / WALKER_RANGE, 0.0, 1.0)
+    return jax.lax.stop_gradient(x * x * (3.0 - 2.0 * x))
 
 
 def fov_cost(path, scene, weights, ctx, config, exact=False):

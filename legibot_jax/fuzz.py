@@ -42,11 +42,14 @@ def random_scene(rng: np.random.Generator, config: PlannerConfig) -> Scene:
     if n_s and roll[7] < 0.2:
         segs[0, 2:] = segs[0, :2]  # a zero-length wall
     cvel = rng.normal(0, 0.3, (n_c, 2)) * (rng.random((n_c, 1)) < 0.3)
+    # where the delivery began: here, somewhere behind, or on a goal
+    origin = robot if roll[0] < 0.4 else (goals[0] if roll[0] > 0.9 else robot + rng.normal(0, 3, 2))
     return make_scene(config, goals=goals, target=int(rng.integers(0, n_goals)), robot_xy=robot,
                       robot_yaw=float(rng.uniform(-np.pi, np.pi)),
                       robot_vel=rng.normal(0, 0.2, 2) if rng.random() < 0.5 else np.zeros(2),
                       observers=observers, circles=circles, circle_vel=cvel, segments=segs,
-                      robot_radius=float(rng.uniform(0.0, 0.5)), arrive_distance=float(rng.uniform(0.05, 1.5)))
+                      robot_radius=float(rng.uniform(0.0, 0.5)), arrive_distance=float(rng.uniform(0.05, 1.5)),
+                      origin_xy=origin)
 
 
 def stack_scenes(scenes: list[Scene]) -> Scene:

@@ -195,13 +195,14 @@ class Scenario:
         return dataclasses.replace(self, goals=goals, observers=obs)
 
     def build_scene(self, config: PlannerConfig | None = None, *, t: float = 0.0,
-                    robot_xy=None, robot_yaw: float | None = None, robot_vel=None) -> Scene:
+                    robot_xy=None, robot_yaw: float | None = None, robot_vel=None, origin_xy=None) -> Scene:
         """The padded :class:`Scene` at time ``t`` (moving people at their position then).
 
         Args:
             config: Capacities; defaults to :attr:`config`.
             t: Scenario time, s (people and head schedules).
             robot_xy, robot_yaw, robot_vel: Robot state; defaults to the scenario's start at rest.
+            origin_xy: Where the delivery began; defaults to the scenario's start.
 
         Raises:
             CapacityError: if the scene has more goals/observers/obstacles than ``config`` holds.
@@ -229,6 +230,7 @@ class Scenario:
             robot_vel=np.zeros(2) if robot_vel is None else robot_vel,
             robot_radius=self.robot.radius,
             arrive_distance=self.robot.arrive_distance,
+            origin_xy=self.robot.xy if origin_xy is None else origin_xy,
         )
 
     @property
@@ -254,7 +256,7 @@ def _pad(a: np.ndarray, n: int, width: int, field: str) -> tuple[np.ndarray, np.
 def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw: float = 0.0,
                robot_vel=(0.0, 0.0), observers=None, target_observer: int = -1, circles=None,
                circle_vel=None, segments=None, grid=None, robot_radius: float = 0.3,
-               arrive_distance: float = 1.0) -> Scene:
+               arrive_distance: float = 1.0, origin_xy=None) -> Scene:
     """Build a padded :class:`Scene` from plain arrays, checking capacities and values.
 
     Args:
@@ -272,6 +274,7 @@ def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw
         grid: Optional ``(sdf (H, W), origin_centre (2,), resolution)``; shape must equal ``config.grid_shape``.
         robot_radius: m.
         arrive_distance: m.
+        origin_xy: ``(2,)`` where the current delivery began; None is ``robot_xy``.
 
     Raises:
         InputError / CapacityError naming the field.
@@ -298,7 +301,8 @@ def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw
     s, sm = _pad(np.zeros((0, 4)) if segments is None else segments, config.max_segments, 4, "segments")
     rxy = np.asarray(robot_xy, np.float32).reshape(2)
     rv = np.asarray(robot_vel, np.float32).reshape(2)
-    for name, val in (("robot.xy", rxy), ("robot.vel", rv), ("robot.yaw", np.float32(robot_yaw)),
+    oxy = rxy if origin_xy is None else np.asarray(origin_xy, np.float32).reshape(2)
+    for name, val in (("robot.xy", rxy), ("robot.vel", rv), ("origin_xy", oxy), ("robot.yaw", np.float32(robot_yaw)),
                       ("robot.radius", np.float32(robot_radius)), ("robot.arrive_distance", np.float32(arrive_distance))):
         if not np.all(np.isfinite(val)):
             raise InputError(name, "finite numbers", np.asarray(val).tolist())
@@ -326,6 +330,7 @@ def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw
         robot_xy=jnp.asarray(rxy), robot_yaw=jnp.asarray(robot_yaw, jnp.float32), robot_vel=jnp.asarray(rv),
         robot_radius=jnp.asarray(robot_radius, jnp.float32),
         arrive_distance=jnp.asarray(arrive_distance, jnp.float32),
+        origin_xy=jnp.asarray(oxy),
     )
 
 

@@ -15,7 +15,7 @@ minimises, and the raw length ratio ``length_overhead`` (see :class:`SweepResult
 
 Example:
     >>> from legibot_jax.sweep import sweep, tune
-    >>> res = sweep(["restaurant-s1-target0"], lambda_sim="0:2:33", lambda_fov="0:1:17")
+    >>> res = sweep(["restaurant-s1-target0"], lambda_sim="0:80:33", lambda_fov="0:4:17")
     >>> res.legibility.shape            # (scenarios, λ_sim, λ_fov)
     (1, 33, 17)
     >>> choice = tune(["restaurant-s1-target0", "restaurant-s2-target1"], target_legibility=0.9)
@@ -43,8 +43,8 @@ from legibot_jax.types import PlannerConfig, Status, Weights
 #: The JSON schema tag written by :meth:`SweepResult.to_dict`.
 SCHEMA = "legibot-sweep/1"
 #: Default λ ranges of ``legibot sweep`` / ``legibot tune`` (``"start:stop:count"``).
-DEFAULT_LAMBDA_SIM = "0:2:33"
-DEFAULT_LAMBDA_FOV = "0:1:17"
+DEFAULT_LAMBDA_SIM = "0:80:33"
+DEFAULT_LAMBDA_FOV = "0:4:17"
 #: Default number of plans per compiled batch (rounded up to a multiple of the device count).
 DEFAULT_BATCH = 64
 #: Status names by code, for the JSON.

@@ -28,9 +28,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO",
                    help="scenario names or .toml files (swept together; they must share [planner] settings)")
     p.add_argument("--lambda-sim", default=None, metavar="START:STOP:N",
-                   help="λ_sim grid, inclusive (default 0:2:33); also a comma list or one number")
+                   help="λ_sim grid, inclusive (default 0:80:33); also a comma list or one number")
     p.add_argument("--lambda-fov", default=None, metavar="START:STOP:N",
-                   help="λ_fov grid, inclusive (default 0:1:17); also a comma list or one number")
+                   help="λ_fov grid, inclusive (default 0:4:17); also a comma list or one number")
     p.add_argument("--horizon", default=None, metavar="W", help="waypoints w of every plan (default: the scenarios')")
     p.add_argument("--iters", default=None, metavar="N",
                    help="optimiser iterations, expected and legible paths alike (default: the scenarios')")

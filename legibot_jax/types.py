@@ -46,6 +46,8 @@ class Scene(NamedTuple):
         robot_vel: ``(2,)`` robot velocity in the world frame, m/s.
         robot_radius: ``()`` m.
         arrive_distance: ``()`` m; arrival is ``d(q, G*) ≤ arrive_distance``.
+        origin_xy: ``(2,)`` where the robot was when the current delivery began (its target was set):
+            the observer judges intent from there (C_Sim's confidence gate).
     """
 
     goals: jax.Array
@@ -68,6 +70,7 @@ class Scene(NamedTuple):
     robot_vel: jax.Array
     robot_radius: jax.Array
     arrive_distance: jax.Array
+    origin_xy: jax.Array
 
 
 class Weights(NamedTuple):
@@ -86,6 +89,8 @@ class Weights(NamedTuple):
         preferred_speed: Cruise speed, m/s.
         clearance: Desired clearance between the robot's disc and an obstacle, m.
         sim_early: Emphasis of C_Sim on the early steps of the horizon, 0 (uniform) to 1 (linear decay).
+        sim_confident: C_Sim's confidence gate, m: a step's contrast with an unintended goal G fades
+            out once the observer's log-odds of G* over G, in metres of progress since the origin, exceed this.
     """
 
     lambda_sim: jax.Array
@@ -100,14 +105,15 @@ class Weights(NamedTuple):
     preferred_speed: jax.Array
     clearance: jax.Array
     sim_early: jax.Array
+    sim_confident: jax.Array
 
 
 #: Default values of :class:`Weights` (the README's parameter table lists units).
 DEFAULT_WEIGHTS = dict(
-    lambda_sim=5.0,
+    lambda_sim=40.0,
     lambda_fov=1.0,
     goal=1.0,
-    obstacle=60.0,
+    obstacle=600.0,
     approach=0.5,
     accel=0.3,
     jerk=0.01,
@@ -116,6 +122,7 @@ DEFAULT_WEIGHTS = dict(
     preferred_speed=0.45,
     clearance=0.15,
     sim_early=1.0,
+    sim_confident=0.25,
 )
 
 
@@ -157,6 +164,9 @@ class PlannerConfig:
         switch_margin: Relative cost margin by which a fresh start must beat the warm start to replace it.
         vis_sharpness: Sharpness k of the visibility surrogate σ(k(θ_fov/2 − |θ_dev|)), 1/rad.
         h_floor: Floor of d(q, G) in h(q) = d(q, G*) / max(d(q, G), h_floor), m.
+        sim_reference: Direction C_Sim compares the robot's velocity with: "goal" (default: the straight
+            line from each waypoint to each goal, what the textbook observer expects from there) or
+            "path" (the paper's time-aligned expected-path velocities, predicted from the robot's position).
         max_goals: Goal capacity G.
         max_observers: Observer capacity O.
         max_circles: Circle capacity C.
@@ -178,8 +188,9 @@ class PlannerConfig:
     n_starts: int = 5
     start_offset: float = 0.5
     switch_margin: float = 0.05
-    vis_sharpness: float = 12.0
+    vis_sharpness: float = 80.0
     h_floor: float = 0.3
+    sim_reference: str = "goal"
     max_goals: int = 4
     max_observers: int = 4
     max_circles: int = 16
@@ -209,6 +220,8 @@ class PlannerConfig:
             raise InputError("planner.horizon", "an integer ≥ 3", self.horizon)
         if self.optimizer not in ("adam", "lbfgs"):
             raise InputError("planner.optimizer", '"adam" or "lbfgs"', self.optimizer)
+        if self.sim_reference not in ("goal", "path"):
+            raise InputError("planner.sim_reference", '"goal" or "path"', self.sim_reference)
         if self.kinematics not in ("holonomic", "unicycle"):
             raise InputError("planner.kinematics", '"holonomic" or "unicycle"', self.kinematics)
         gs = tuple(self.grid_shape)

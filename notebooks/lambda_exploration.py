@@ -36,14 +36,14 @@
 # Parameters (the CI test overrides these with a small grid and a short horizon).
 GRID = 32                       # λ grid points per axis
 SCENARIO = "restaurant-s1-target0"
-LAMBDA_SIM_MAX = 2.0            # sweep range of λ_sim
-LAMBDA_FOV_MAX = 1.0            # sweep range of λ_fov
+LAMBDA_SIM_MAX = 80.0           # sweep range of λ_sim (default 40)
+LAMBDA_FOV_MAX = 4.0            # sweep range of λ_fov (default 1)
 HORIZON = None                  # None: the scenario's w (20)
 ITERS = None                    # None: the scenario's task/legible iterations (80)
 BATCH = 64                      # plans per compiled batch
 ZIGZAG_SCENARIO = "toy-two-goals"  # its goals are close in angle, so C_Sim pushes hard
 ZIGZAG_POINTS = 41              # λ_sim values on the zig-zag line
-ZIGZAG_MAX = 20.0               # largest λ_sim on the zig-zag line
+ZIGZAG_MAX = 400.0              # largest λ_sim on the zig-zag line
 CLOSED_LOOP = True              # run the closed-loop Fig. 6 variant (a few seconds)
 CLOSED_LOOP_MAX_TIME = 40.0     # simulated seconds before the closed-loop run gives up
 
@@ -174,14 +174,14 @@ class Explorer:
 
 explorer = Explorer()
 o_star = scn0.observers[scn0.target_observer_index]
-init = dict(scenario=SCENARIO, lambda_sim=1.0, lambda_fov=0.5, heading_deg=float(round(math.degrees(o_star.heading))),
+init = dict(scenario=SCENARIO, lambda_sim=40.0, lambda_fov=1.0, heading_deg=float(round(math.degrees(o_star.heading))),
             fov_deg=float(round(math.degrees(o_star.fov))))
 try:
     import ipywidgets as widgets
 
     controls = dict(
         scenario=widgets.Dropdown(options=NAMES, value=init["scenario"], description="scenario"),
-        lambda_sim=widgets.FloatSlider(value=init["lambda_sim"], min=0.0, max=10.0, step=0.1, description="λ_sim"),
+        lambda_sim=widgets.FloatSlider(value=init["lambda_sim"], min=0.0, max=120.0, step=1.0, description="λ_sim"),
         lambda_fov=widgets.FloatSlider(value=init["lambda_fov"], min=0.0, max=5.0, step=0.05, description="λ_fov"),
         heading_deg=widgets.FloatSlider(value=init["heading_deg"], min=-180, max=180, step=5,
                                         description="O* heading°"),

@@ -95,6 +95,7 @@ class PlannerNode:
         self.use_map = use_map
         self.dropped = 0  # people left out of the last scene for lack of capacity
         self.target = scenario.target_index
+        self.origin: np.ndarray | None = None  # where the current delivery began (set on the first scene)
         self.prev: Plan | None = None
         self.prev_t = 0.0
         self.log: list[dict] = []
@@ -102,10 +103,13 @@ class PlannerNode:
 
     def _on_target(self, msg: TargetMsg) -> None:
         names = [g.name for g in self.scenario.goals]
+        before = self.target
         if msg.name in names:
             self.target = names.index(msg.name)
         elif msg.xy is not None:
             self.target = int(np.argmin([np.linalg.norm(g.xy - msg.xy) for g in self.scenario.goals]))
+        if self.target != before:  # a new delivery: observers judge its intent from here on
+            self.origin = None
 
     def scene_at(self, t: float):
         """Build the Scene from the latest messages (None if an input is missing or stale)."""
@@ -149,11 +153,14 @@ class PlannerNode:
             t_obs = 0
         else:
             observers, t_obs = None, -1
+        if self.origin is None:
+            self.origin = np.array(odom.xy, float)
         return make_scene(cfg, goals=np.array([g.xy for g in scn.goals]), target=self.target,
                           observers=observers, target_observer=t_obs, circles=circles,
                           circle_vel=cvel, segments=segments, grid=grid,
                           robot_xy=odom.xy, robot_yaw=odom.yaw, robot_vel=odom.vel_world,
-                          robot_radius=scn.robot.radius, arrive_distance=scn.robot.arrive_distance)
+                          robot_radius=scn.robot.radius, arrive_distance=scn.robot.arrive_distance,
+                          origin_xy=self.origin)
 
     def tick(self, t: float) -> None:
         scene = self.scene_at(t)
