@@ -57,13 +57,15 @@ def test_other_builtin_scenarios_arrive_without_collision(planner, name):
         _limits_hold(run, scn)
 
 
-def test_crossing_pedestrian_is_avoided(planner):
+@pytest.mark.parametrize("kind", ["legible", "baseline"])
+def test_crossing_pedestrian_is_avoided(planner, kind):
     scn = lj.load_scenario("crossing-pedestrian")
-    run = simulate(scn, "legible")
+    run = simulate(scn, kind)
     assert run.reached and run.collisions == 0
-    # the walker really crossed the robot's way: at its closest, the robot came within 1.5 m of them
+    # the walker really crossed the robot's way: at its closest, the robot came within 1.5 m of them,
+    # and no nearer than their two bodies (0.3 m + 0.3 m)
     gaps = [np.linalg.norm(scn.people_at(t)[0][0] - xy) for t, *xy in run.trajectory[:, :3]]
-    assert min(gaps) < 1.5
+    assert 0.6 < min(gaps) < 1.5
 
 
 def test_slow_planner_leads_to_a_stop_within_the_hold_time(planner, restaurant):

@@ -154,19 +154,6 @@ def test_walker_gate_fades_sim_only_for_people_walking_into_the_way():
     assert seated == pytest.approx(1.0) and away == pytest.approx(1.0)
 
 
-def test_crossing_walker_is_met_and_avoided(restaurant_runs):
-    """The crossing scenario is a real encounter for both planners, and neither touches the walker."""
-    from legibot_jax.sim import simulate
-
-    scn = lj.load_scenario("crossing-pedestrian")
-    for kind in ("legible", "baseline"):
-        run = simulate(scn, kind)
-        walker = np.array([scn.people_at(t)[0][0] for t in run.trajectory[:, 0]])
-        gap = np.linalg.norm(walker - run.trajectory[:, 1:3], axis=1).min()
-        assert run.reached and run.collisions == 0, kind
-        assert 0.6 < gap < 1.5, (kind, gap)
-
-
 def test_planner_node_keeps_the_delivery_origin_until_the_target_changes(planner):
     from legibot_jax.sim.nodes import PlannerNode
     from legibot_jax.stack import Bus

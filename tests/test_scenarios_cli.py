@@ -126,3 +126,13 @@ def test_scenarios_command_lists_builtins(capsys):
     assert cli.main(["scenarios"]) == 0
     out = capsys.readouterr().out
     assert "restaurant-s2-target1" in out and "fig6-head-110" in out
+
+
+def test_simulate_command_writes_run_json_and_bag_without_obstacles(tmp_path):
+    """fig1-two-goals has no obstacles: the clearance is null, not inf, and the recording is kept."""
+    out, bag = tmp_path / "run.json", tmp_path / "run.mcap"
+    assert cli.main(["simulate", "fig1-two-goals", "--out", str(out), "--record", str(bag)]) == 0
+    run = json.loads(out.read_text())
+    assert run["reached"] and run["min_clearance"] is None
+    assert bag.stat().st_size > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.json", "run.mcap"]  # nothing left behind

@@ -28,6 +28,7 @@ import numpy as np
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation._inputs import positive, prior_vector
 from legibot_jax.evaluation.legibility import EQ11_WEIGHTS, PARTIAL_ENDS, legibility_score
+from legibot_jax.evaluation.metrics import point_clearance
 
 
 def belief_ceiling(scenario, beta: float = 1.0, prior=None) -> float:
@@ -54,28 +55,6 @@ def belief_ceiling(scenario, beta: float = 1.0, prior=None) -> float:
     return float(p0[k] / w.sum())
 
 
-def _segment_distance(p: np.ndarray, seg: np.ndarray) -> np.ndarray:
-    """``(..., 2)`` points, ``(K, 4)`` segments → ``(..., K)`` distances."""
-    a, b = seg[:, :2], seg[:, 2:]
-    ab = b - a
-    t = np.clip(((p[..., None, :] - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
-    return np.linalg.norm(p[..., None, :] - (a + t[..., None] * ab), axis=-1)
-
-
-def _clearance(points: np.ndarray, scenario) -> np.ndarray:
-    """Clearance of the robot's disc to the static obstacles, ``(..., 2) → (...)``, m."""
-    r = scenario.robot.radius
-    out = np.full(points.shape[:-1], np.inf)
-    circles = np.asarray(scenario.circles, dtype=np.float64).reshape(-1, 3)
-    if len(circles):
-        d = np.linalg.norm(points[..., None, :] - circles[:, :2], axis=-1) - circles[:, 2]
-        out = np.minimum(out, d.min(-1) - r)
-    segments = np.asarray(scenario.segments, dtype=np.float64).reshape(-1, 4)
-    if len(segments):
-        out = np.minimum(out, _segment_distance(points, segments).min(-1) - r)
-    return out
-
-
 def _along(pts: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Points at arc lengths ``s (M, F)`` along polylines ``pts (M, V, 2)`` with cumulative lengths ``cum (M, V)``."""
     seg = np.diff(cum, axis=1)
@@ -94,8 +73,9 @@ def legibility_ceiling(scenario, reference_length: float, *, path_budget: float 
     Candidates are three-segment paths S → w₁ → w₂ → E with E within the arrival distance of G*,
     w₁ near the start and w₂ near G* (uniform in boxes of half the start–target distance), no longer
     than ``path_budget × reference_length``, keeping the robot's disc clear of the static obstacles
-    (checked at 80 points) and not arriving early. The observer's belief is read at 25/50/75 % of the
-    arc length (constant speed). The best candidates are then scored by
+    (:func:`~legibot_jax.evaluation.metrics.point_clearance`, checked at 80 points) and not arriving
+    early. The observer's belief is read at 25/50/75 % of the arc length (constant speed). The best
+    candidates are then scored by
     :func:`~legibot_jax.evaluation.legibility.legibility_score` on a sampled trajectory.
 
     Args:
@@ -140,7 +120,8 @@ def legibility_ceiling(scenario, reference_length: float, *, path_budget: float 
     for c in range(0, len(pts), 4096):  # in chunks: (chunk, 80, obstacles) distances
         sl = slice(c, c + 4096)
         dense = _along(pts[sl], cum[sl], np.linspace(0.0, 1.0, 80)[None] * length[sl, None])  # (chunk, 80, 2)
-        ok[sl] = (_clearance(dense, scenario).min(-1) >= 0.0) & \
+        clear = point_clearance(scenario, dense.reshape(-1, 2)).reshape(dense.shape[:2])
+        ok[sl] = (clear.min(-1) >= 0.0) & \
             ~(np.linalg.norm(dense[:, :-3] - goals[k], axis=-1) < 0.85 * arrive).any(-1)
     pts, cum, length = pts[ok], cum[ok], length[ok]
     nan = float("nan")

@@ -62,8 +62,12 @@ def obstacle_clearance(scenario, trajectory) -> np.ndarray:
     Returns:
         ``(T,)`` clearances.
     """
-    traj = as_trajectory(trajectory)
-    p = traj[:, 1:3]
+    return point_clearance(scenario, as_trajectory(trajectory)[:, 1:3])
+
+
+def point_clearance(scenario, points: np.ndarray) -> np.ndarray:
+    """:func:`obstacle_clearance` at bare positions: ``(N, 2)`` points → ``(N,)`` clearances, m."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     d = np.full(len(p), np.inf)
     circles = np.asarray(scenario.circles, dtype=np.float64).reshape(-1, 3)
     if len(circles):

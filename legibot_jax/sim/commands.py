@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 from pathlib import Path
 
@@ -49,15 +50,9 @@ def _cmd_simulate(args) -> int:
         bus = Bus()
         recorder = BagRecorder(args.record)
         recorder.attach(bus)
-    try:
+    with recorder if recorder is not None else contextlib.nullcontext():  # the bag: closed on success, else discarded
         run = simulate(scn, args.planner, perception=None if args.perception == "ground-truth" else args.perception,
                        bus=bus, max_time=args.max_time)
-    except BaseException:
-        if recorder is not None:
-            recorder.abort()
-        raise
-    if recorder is not None:
-        recorder.close()
     if args.plot:
         from legibot_jax.sim.animate import plot_runs
 

@@ -113,7 +113,7 @@ class RunResult:
             "reached": bool(self.reached),
             "stop_reason": self.stop_reason,
             "collisions": int(self.collisions),
-            "min_clearance": float(self.min_clearance),
+            "min_clearance": float(self.min_clearance) if np.isfinite(self.min_clearance) else None,  # None: no obstacles
             "time": self.sim_time,
             "path_length": self.path_length,
             "wall_time": self.wall_time,
