@@ -49,3 +49,21 @@ def positive_float(s: str) -> float:
     if not v > 0:
         raise argparse.ArgumentTypeError(f"expected a positive number, got {s!r}")
     return v
+
+
+def assignment(s: str) -> tuple[str, str]:
+    """``NAME=TEXT`` (``--axis lambda_sim=0:80:33``) as ``(name, text)``; the name is checked by its user."""
+    name, sep, text = s.partition("=")
+    name = name.strip().replace("-", "_")
+    if not sep or not name.isidentifier() or not text.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {s!r}")
+    return name, text.strip()
+
+
+def weight_assignment(s: str) -> tuple[str, float]:
+    """``NAME=NUMBER`` (``--weight clearance=0.3``) as ``(name, value)``; the name and range are checked later."""
+    name, text = assignment(s)
+    try:
+        return name, finite_float(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected NAME=NUMBER with a finite number, got {s!r}") from None

@@ -12,7 +12,7 @@ import os
 import sys
 from pathlib import Path
 
-from legibot_jax.argtypes import finite_float, non_negative_int, positive_float, positive_int
+from legibot_jax.argtypes import finite_float, non_negative_int, positive_float, positive_int, weight_assignment
 from legibot_jax.errors import InputError
 
 #: Modules that add subcommands through ``register(subparsers)``.
@@ -86,18 +86,13 @@ def check_output_options(parser: argparse.ArgumentParser, args) -> None:
 
 
 def load_with_overrides(args) -> "object":
-    """Load ``args.scenario`` and apply ``--lambda-sim``, ``--lambda-fov``, ``--horizon`` overrides."""
+    """Load ``args.scenario`` and apply the ``--weight``, ``--lambda-sim``, ``--lambda-fov``, ``--horizon`` overrides."""
     import dataclasses
 
     from legibot_jax.scenario import load_scenario
 
-    from legibot_jax.types import check_weight
-
     scn = load_scenario(args.scenario)
-    over = dict(scn.planner)
-    for key, flag in (("lambda_sim", "--lambda-sim"), ("lambda_fov", "--lambda-fov")):
-        if getattr(args, key, None) is not None:
-            over[key] = check_weight(key, getattr(args, key), flag)  # InputError naming the flag and range
+    over = {**scn.planner, **weight_overrides(args)}
     if getattr(args, "horizon", None) is not None:
         over["horizon"] = args.horizon
     scn = dataclasses.replace(scn, planner=over)
@@ -110,14 +105,42 @@ def load_with_overrides(args) -> "object":
     return scn
 
 
-def add_weight_args(p: argparse.ArgumentParser) -> None:
-    from legibot_jax.types import DEFAULT_WEIGHTS, WEIGHT_RANGES
+#: The weights that also have a flag of their own (``--lambda-sim X`` is ``--weight lambda_sim=X``).
+WEIGHT_FLAGS = {"lambda_sim": "--lambda-sim", "lambda_fov": "--lambda-fov"}
 
-    for key in ("lambda_sim", "lambda_fov"):
-        lo, hi = WEIGHT_RANGES[key]
-        p.add_argument(f"--{key.replace('_', '-')}", type=finite_float,
-                       help=f"{key.replace('lambda_', 'λ_')} in [{lo:g}, {hi:g}] "
-                            f"(default: the scenario's, else {DEFAULT_WEIGHTS[key]:g})")
+
+def weight_overrides(args) -> dict[str, float]:
+    """The weights given by ``--weight NAME=VALUE`` (repeatable) and ``--lambda-sim`` / ``--lambda-fov``.
+
+    A flag of its own wins over ``--weight`` for the same weight.
+
+    Raises:
+        InputError: naming the option (``--weight NAME`` or the flag) on an unknown weight or a value
+            outside its registered range.
+    """
+    from legibot_jax.registry import check_weight
+
+    over = {}
+    for key, value in getattr(args, "weight", None) or ():
+        over[key] = check_weight(key, value, f"--weight {key}")
+    for key, flag in WEIGHT_FLAGS.items():
+        if getattr(args, key, None) is not None:
+            over[key] = check_weight(key, getattr(args, key), flag)  # InputError naming the flag and range
+    return over
+
+
+def add_weight_args(p: argparse.ArgumentParser) -> None:
+    """``--weight NAME=VALUE`` for every registered weight, plus ``--lambda-sim`` and ``--lambda-fov``."""
+    from legibot_jax.registry import spec, weight_names
+
+    for key, flag in WEIGHT_FLAGS.items():
+        s = spec(key)
+        p.add_argument(flag, type=finite_float,
+                       help=f"{key.replace('lambda_', 'λ_')} in [{s.low:g}, {s.high:g}] "
+                            f"(default: the scenario's, else {s.default:g})")
+    p.add_argument("--weight", type=weight_assignment, action="append", metavar="NAME=VALUE",
+                   help="set any weight (repeatable): " + ", ".join(weight_names()) + " (ranges and defaults: README, "
+                        "Parameters; default: the scenario's [planner] value, else the registered default)")
 
 
 def _cmd_plan(args) -> int:

@@ -8,8 +8,11 @@ of a path ξ of shape ``(w+1, 2)`` whose first row is the robot's position.
 ``exact=True`` gives the reported form (hard visibility step, exact hinges);
 ``exact=False`` the smooth surrogate used by the optimiser. Each term's weight
 lives in :class:`~legibot_jax.types.Weights` under the key given in
-:data:`TERMS`; the total, the breakdown, the gradient-check suite and the λ
-sweeps are all derived from that one table.
+:data:`TERMS`. A term is one function plus one
+:func:`~legibot_jax.registry.register_term` call (at the end of this module), which
+carries its weight's default, range, unit and role; the total, the breakdown, the
+gradient-check suite, the defaults, the baseline, the scenario keys, the CLI, the
+sweeps and the notebook's sliders all derive from that one registry.
 
 Notation, for ``T = w`` steps of length ``Δt``:
 
@@ -22,12 +25,14 @@ Notation, for ``T = w`` steps of length ``Δt``:
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from legibot_jax.geometry import NORM_EPS, dot2, grid_distance, safe_norm, signed_angle, smooth_abs, smooth_relu
+from legibot_jax import registry
+from legibot_jax.registry import register_term, register_weight
 from legibot_jax.types import PlannerConfig, Scene, Weights
 
 #: Cap on the distance ratio h(q) in C_Sim (h grows without bound as q nears an unintended goal).
@@ -433,26 +438,40 @@ def fov_cost(path, scene, weights, ctx, config, exact=False):
 
 # ---- the table ---------------------------------------------------------------------------------
 
-class Term(NamedTuple):
-    """One entry of :data:`TERMS`: the function, its weight key in :class:`Weights`, and whether it is part of C_Task."""
+Term = registry.Term
 
-    fn: Callable
-    weight: str
-    task: bool
+#: name → Term (:data:`legibot_jax.registry.TERMS`, the same dict). C_Task is the sum of the ``task``
+#: terms; C_LA adds the others (Eq. 8). Each entry comes from one :func:`~legibot_jax.registry.register_term`
+#: call below, which also registers its weight (default, range, unit, meaning).
+TERMS = registry.TERMS
 
-
-#: name → Term. C_Task is the sum of the ``task`` terms; C_LA adds the others (Eq. 8).
-TERMS: dict[str, Term] = {
-    "goal": Term(goal_cost, "goal", True),
-    "obstacle": Term(obstacle_cost, "obstacle", True),
-    "approach": Term(approach_cost, "approach", True),
-    "accel": Term(accel_cost, "accel", True),
-    "jerk": Term(jerk_cost, "jerk", True),
-    "speed": Term(speed_cost, "speed", True),
-    "limits": Term(limit_cost, "limits", True),
-    "sim": Term(sim_cost, "lambda_sim", False),
-    "fov": Term(fov_cost, "lambda_fov", False),
-}
+register_term("goal", goal_cost, task=True, default=1.0, high=100.0, unit="1/(m·s)",
+              doc="distance to the goal beyond `arrive_distance`, summed over the horizon × Δt")
+register_term("obstacle", obstacle_cost, task=True, default=600.0, high=10000.0, unit="1/m²",
+              doc="squared hinge on clearance below `clearance` (tapering to 0 over the last 0.5 m before "
+                  "the arrival radius)")
+register_term("approach", approach_cost, task=True, default=0.5, high=100.0, unit="s/m",
+              doc="rate of approaching obstacles × proximity e^{−c/0.5 m}")
+register_term("accel", accel_cost, task=True, default=0.3, high=100.0, unit="s³/m²", doc="squared acceleration")
+register_term("jerk", jerk_cost, task=True, default=0.01, high=100.0, unit="s⁵/m²", doc="squared jerk")
+register_term("speed", speed_cost, task=True, default=1.0, high=100.0, unit="s/m²",
+              doc="(‖v‖ − v_pref)² while travelling, ‖v‖² after arrival")
+register_term("limits", limit_cost, task=True, default=50.0, high=10000.0,
+              doc="squared hinges at `max_speed` / `max_accel`")
+register_term("sim", sim_cost, task=False, default=40.0, high=1000.0, slider=(0.0, 120.0, 1.0),
+              doc="λ_sim, weight of C_Sim (Eq. 8)")
+register_term("fov", fov_cost, task=False, default=1.0, high=100.0, slider=(0.0, 5.0, 0.05),
+              doc="λ_fov, weight of C_FOV (Eq. 8)")
+# tunables the terms read (not a term's weight)
+register_weight("preferred_speed", 0.45, low=0.0, high=0.55, unit="m/s",  # 0.55 m/s: Pepper's hard speed bound
+                doc="cruise speed")
+register_weight("clearance", 0.15, low=0.0, high=2.0, unit="m",
+                doc="desired gap between the robot's disc and any obstacle")
+register_weight("sim_early", 1.0, low=0.0, high=1.0,
+                doc="0: every step of C_Sim counts the same; 1: weight falls linearly over the horizon")
+register_weight("sim_confident", 0.25, low=0.0, high=10.0, unit="m",
+                doc="C_Sim's contrast with goal G fades out once the observer's log-odds of G* over G exceed "
+                    "this (in metres of progress since the delivery began); a large value disables the gate")
 
 
 def breakdown(path: jax.Array, scene: Scene, weights: Weights, ctx: CostContext, config: PlannerConfig,

@@ -26,7 +26,11 @@ _OBSERVER_KEYS = {"name", "xy", "heading_deg", "fov_deg", "target", "heading_sch
 _OBSTACLE_KEYS = {"circles", "segments", "map"}
 _PEOPLE_KEYS = {"name", "xy", "velocity", "waypoints", "radius"}
 _CONFIG_KEYS = {f.name for f in dataclasses.fields(PlannerConfig)} - {"kinematics", "max_speed", "max_accel", "grid_shape"}
-_PLANNER_KEYS = _CONFIG_KEYS | set(DEFAULT_WEIGHTS)
+
+
+def planner_keys() -> set[str]:
+    """The keys a ``[planner]`` table accepts: the config fields plus every registered weight (now)."""
+    return _CONFIG_KEYS | set(DEFAULT_WEIGHTS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -678,7 +682,7 @@ def parse_scenario(data: dict, source: str = "<scenario>", base_dir: Path | None
             raise p.err(f"{f}", "either waypoints = [[t, x, y], ...] or xy (+ velocity)", "neither")
         people.append(Person(p.string(pd, "name", f"{f}.", f"person-{i}"), radius, w))
 
-    planner = p.table(data.get("planner", {}), "planner", _PLANNER_KEYS)
+    planner = p.table(data.get("planner", {}), "planner", planner_keys())
     scn = Scenario(name=name, robot=robot, goals=tuple(goals), observers=tuple(observers),
                    circles=circles, segments=segments, people=tuple(people), planner=dict(planner),
                    grid=grid, description=description, source=source)

@@ -36,7 +36,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from legibot_jax.errors import InputError
-from legibot_jax.optimize import plan_step
+from legibot_jax.optimize import baseline_weights, plan_step
+from legibot_jax.registry import TERMS
 from legibot_jax.scenario import Scenario, load_scenario
 from legibot_jax.types import PlannerConfig, Status, Weights, check_weight
 
@@ -51,8 +52,11 @@ DEFAULT_BATCH = 64
 STATUS_NAMES = [s.name.lower() for s in Status]
 #: Config fields that may differ between scenarios swept together (they are maxed).
 _CAPACITIES = ("max_goals", "max_observers", "max_circles", "max_segments")
-#: Cost terms kept per grid point (``Plan.costs`` keys).
-_KEPT_COSTS = ("total", "task", "sim", "fov", "min_clearance")
+
+
+def kept_costs() -> tuple[str, ...]:
+    """``Plan.costs`` keys kept per grid point: the totals, every registered legibility term, the clearance."""
+    return ("total", "task", *(n for n, t in TERMS.items() if not t.task), "min_clearance")
 
 
 # ---- input parsing -----------------------------------------------------------------------------
@@ -135,7 +139,7 @@ def _plan_one(scene, weights, *, config: PlannerConfig):
     plan = plan_step(scene, weights, jnp.zeros((t1, 2), jnp.float32),
                      jnp.zeros((config.max_goals, t1, 2), jnp.float32), jnp.asarray(False),
                      jnp.asarray(0.0, jnp.float32), config=config)
-    costs = {k: plan.costs[k] for k in _KEPT_COSTS if k in plan.costs}
+    costs = {k: plan.costs[k] for k in kept_costs() if k in plan.costs}
     return {"path": plan.path, "status": plan.status, "iterations": plan.iterations, "costs": costs}
 
 
@@ -575,7 +579,7 @@ def sweep(scenarios, lambda_sim=DEFAULT_LAMBDA_SIM, lambda_fov=DEFAULT_LAMBDA_FO
                 items_w.append(base_w[k]._replace(lambda_sim=f32(a), lambda_fov=f32(b)))
     for k in range(len(scns)):  # baselines
         items_s.append(scenes[k])
-        items_w.append(base_w[k]._replace(lambda_sim=f32(0.0), lambda_fov=f32(0.0)))
+        items_w.append(baseline_weights(base_w[k]))
     S, Ns, Nf = len(scns), len(ls), len(lf)
     ng = S * Ns * Nf
     grid = lambda a: a[:ng].reshape((S, Ns, Nf) + a.shape[1:])  # noqa: E731

@@ -9,6 +9,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from legibot_jax import registry
+from legibot_jax.errors import InputError
+
 
 class Status(enum.IntEnum):
     """Outcome of a planner call, returned as an int32 array leaf inside jit."""
@@ -71,102 +74,112 @@ class Scene(NamedTuple):
     origin_xy: jax.Array
 
 
-class Weights(NamedTuple):
+class _FieldsDescriptor:
+    """``Weights._fields`` on the class and on instances: the registered weight names, in order."""
+
+    def __get__(self, obj, cls=None) -> tuple[str, ...]:
+        return obj._names if obj is not None else registry.weight_names()
+
+
+@jax.tree_util.register_pytree_with_keys_class
+class Weights:
     """Every weight and tunable of C_LA as an array leaf (vmap over it for sweeps).
 
-    Attributes:
-        lambda_sim: λ_sim of Eq. 8, weight of C_Sim.
-        lambda_fov: λ_fov of Eq. 8, weight of C_FOV.
-        goal: Weight of the goal-distance term, per m·step.
-        obstacle: Weight of the clearance hinge, per m²·step.
-        approach: Weight of the rate of approaching obstacles, per (m/s)·step.
-        accel: Weight of squared acceleration, per (m/s²)²·step.
-        jerk: Weight of squared jerk, per (m/s³)²·step.
-        speed: Weight of the preferred-speed term, per (m/s)²·step.
-        limits: Weight of the max-speed / max-acceleration hinges.
-        preferred_speed: Cruise speed, m/s.
-        clearance: Desired clearance between the robot's disc and an obstacle, m.
-        sim_early: Emphasis of C_Sim on the early steps of the horizon, 0 (uniform) to 1 (linear decay).
-        sim_confident: C_Sim's confidence gate, m: a step's contrast with an unintended goal G fades
-            out once the observer's log-odds of G* over G, in metres of progress since the origin, exceed this.
-    """
+    The fields are the weights registered in :mod:`legibot_jax.registry` (the built-in ones by
+    :mod:`legibot_jax.costs`; the README's parameter table lists them with defaults and units), read
+    when a ``Weights`` is made, so a term registered later has its weight here too. A ``Weights``
+    behaves like the ``NamedTuple`` it replaces: attribute access (``w.lambda_sim``), ``_replace``,
+    ``_asdict``, ``_fields``, iteration over the values, and it is a pytree (one leaf per field,
+    keyed by name).
 
-    lambda_sim: jax.Array
-    lambda_fov: jax.Array
-    goal: jax.Array
-    obstacle: jax.Array
-    approach: jax.Array
-    accel: jax.Array
-    jerk: jax.Array
-    speed: jax.Array
-    limits: jax.Array
-    preferred_speed: jax.Array
-    clearance: jax.Array
-    sim_early: jax.Array
-    sim_confident: jax.Array
-
-
-#: Default values of :class:`Weights` (the README's parameter table lists units).
-DEFAULT_WEIGHTS = dict(
-    lambda_sim=40.0,
-    lambda_fov=1.0,
-    goal=1.0,
-    obstacle=600.0,
-    approach=0.5,
-    accel=0.3,
-    jerk=0.01,
-    speed=1.0,
-    limits=50.0,
-    preferred_speed=0.45,
-    clearance=0.15,
-    sim_early=1.0,
-    sim_confident=0.25,
-)
-
-#: Valid range ``(low, high)`` of every weight, both ends included (the README's Limits table).
-#: Checked by :func:`make_weights` (so by scenario files, ``--lambda-sim``/``--lambda-fov`` and the
-#: Python API); outside it the optimiser's cost is dominated by one term (λ_sim = 10⁹) or rewards
-#: what it should penalise (a negative weight).
-WEIGHT_RANGES = dict(
-    lambda_sim=(0.0, 1000.0),
-    lambda_fov=(0.0, 100.0),
-    goal=(0.0, 100.0),
-    obstacle=(0.0, 10000.0),
-    approach=(0.0, 100.0),
-    accel=(0.0, 100.0),
-    jerk=(0.0, 100.0),
-    speed=(0.0, 100.0),
-    limits=(0.0, 10000.0),
-    preferred_speed=(0.0, 0.55),  # m/s: Pepper's hard speed bound
-    clearance=(0.0, 2.0),  # m
-    sim_early=(0.0, 1.0),
-    sim_confident=(0.0, 10.0),  # m
-)
-
-
-def check_weight(name: str, value, field: str | None = None) -> float:
-    """``value`` as a float if it is a finite number within ``WEIGHT_RANGES[name]``.
+    Built-in fields: ``lambda_sim``, ``lambda_fov`` (λ of Eq. 8); ``goal``, ``obstacle``,
+    ``approach``, ``accel``, ``jerk``, ``speed``, ``limits`` (C_Task's weights); ``preferred_speed``,
+    ``clearance``, ``sim_early``, ``sim_confident`` (tunables).
 
     Args:
-        name: The weight's name.
-        value: The value to check.
-        field: Name to give in the error (default ``weights.<name>``; e.g. ``"--lambda-sim"``).
+        **values: One value (an array, or anything a leaf may be inside a JAX transformation) per
+            registered weight.
 
     Raises:
-        InputError: naming the field and the range.
+        TypeError: when a registered weight is missing or an unknown one is given (as a NamedTuple would).
     """
-    from legibot_jax.errors import InputError
-    import math
 
-    field = field or f"weights.{name}"
-    if name not in WEIGHT_RANGES:
-        raise InputError(field, f"one of {sorted(WEIGHT_RANGES)}", name)
-    lo, hi = WEIGHT_RANGES[name]
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise InputError(field, f"a finite number in [{lo:g}, {hi:g}]", value)
-    if not lo <= value <= hi:
-        raise InputError(field, f"a number in [{lo:g}, {hi:g}]", float(value))
-    return float(value)
+    __slots__ = ("_names", "_values")
+    _fields = _FieldsDescriptor()
+
+    def __init__(self, **values):
+        names = registry.weight_names()
+        extra = set(values) - set(names)
+        missing = [n for n in names if n not in values]
+        if extra or missing:
+            raise TypeError(f"Weights: missing {missing}, unexpected {sorted(extra)}")
+        object.__setattr__(self, "_names", names)
+        object.__setattr__(self, "_values", tuple(values[n] for n in names))
+
+    @classmethod
+    def _make(cls, names: tuple[str, ...], values) -> "Weights":
+        w = object.__new__(cls)
+        object.__setattr__(w, "_names", tuple(names))
+        object.__setattr__(w, "_values", tuple(values))
+        return w
+
+    def __getattr__(self, name: str):
+        names = object.__getattribute__(self, "_names")
+        if name in names:
+            return object.__getattribute__(self, "_values")[names.index(name)]
+        raise AttributeError(f"'Weights' has no weight {name!r} (registered: {list(names)})")
+
+    def __setattr__(self, name, value):
+        raise AttributeError("Weights is immutable; use _replace")
+
+    def _replace(self, **kw) -> "Weights":
+        """A copy with the given fields replaced.
+
+        Raises:
+            ValueError: on a name that is not a field (as ``NamedTuple._replace``).
+        """
+        unknown = set(kw) - set(self._names)
+        if unknown:
+            raise ValueError(f"Got unexpected field names: {sorted(unknown)}")
+        return Weights._make(self._names, (kw.get(n, v) for n, v in zip(self._names, self._values)))
+
+    def _asdict(self) -> dict:
+        return dict(zip(self._names, self._values))
+
+    def __iter__(self):
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def __getitem__(self, i):
+        return self._values[i]
+
+    def __reduce__(self):
+        return Weights._make, (self._names, self._values)
+
+    def __repr__(self) -> str:
+        return "Weights(" + ", ".join(f"{n}={v!r}" for n, v in zip(self._names, self._values)) + ")"
+
+    def tree_flatten_with_keys(self):
+        return tuple((jax.tree_util.GetAttrKey(n), v) for n, v in zip(self._names, self._values)), self._names
+
+    @classmethod
+    def tree_unflatten(cls, names, values) -> "Weights":
+        return cls._make(names, values)
+
+
+#: Default values of :class:`Weights`: a live, read-only view of the registry (the README's
+#: parameter table lists units).
+DEFAULT_WEIGHTS = registry.DEFAULTS
+
+#: Valid range ``(low, high)`` of every weight, both ends included (the README's Limits table): a
+#: live, read-only view of the registry. Checked by :func:`make_weights` (so by scenario files,
+#: ``--weight``/``--lambda-sim``/``--lambda-fov`` and the Python API); outside it the optimiser's cost
+#: is dominated by one term (λ_sim = 10⁹) or rewards what it should penalise (a negative weight).
+WEIGHT_RANGES = registry.RANGES
+
+check_weight = registry.check_weight
 
 
 def make_weights(**overrides: float) -> Weights:
@@ -175,8 +188,6 @@ def make_weights(**overrides: float) -> Weights:
     Raises:
         InputError: on an unknown weight name, a non-finite value or one outside ``WEIGHT_RANGES``.
     """
-    from legibot_jax.errors import InputError
-
     vals = dict(DEFAULT_WEIGHTS)
     for k, v in overrides.items():
         if k not in vals:

@@ -64,6 +64,7 @@ import numpy as np
 import legibot_jax as lj
 from legibot_jax.cli import enable_compilation_cache
 from legibot_jax.plotting import draw_paths, draw_scene, frame_limits
+from legibot_jax.registry import WEIGHTS, legibility_weight_names
 from legibot_jax.sweep import common_config, pareto_front, score_path, sweep
 
 # %matplotlib inline
@@ -156,11 +157,12 @@ class Explorer:
         self.view = None
         self.times = []
 
-    def update(self, scenario, lambda_sim, lambda_fov, heading_deg, fov_deg):
+    def update(self, scenario, heading_deg, fov_deg, **lambdas):
+        """Replan with one value per legibility weight (``lambdas``: name → value) and redraw."""
         t0 = time.perf_counter()
         scn = with_view(SCENARIOS[scenario], heading_deg, fov_deg)
         scene = scn.build_scene(CONFIG)
-        w = scn.weights._replace(lambda_sim=np.float32(lambda_sim), lambda_fov=np.float32(lambda_fov))
+        w = scn.weights._replace(**{k: np.float32(v) for k, v in lambdas.items()})
         leg = lj.plan_to_numpy(PLANNER.plan(scene, w))
         t_plan = time.perf_counter() - t0
         view = (scenario, heading_deg, fov_deg)
@@ -182,7 +184,8 @@ class Explorer:
             for line, p in zip(self.expected, leg.expected_paths):
                 line.set_data(*p.T)
         sc = score_path(scn, leg.path, CONFIG.dt)
-        self.ax.set_title(f"{scenario}  λ_sim={lambda_sim:.2f} λ_fov={lambda_fov:.2f}: L={sc['legibility']:.2f} "
+        lams = " ".join(f"{k.replace('lambda_', 'λ_')}={v:.2f}" for k, v in lambdas.items())
+        self.ax.set_title(f"{scenario}  {lams}: L={sc['legibility']:.2f} "
                           f"(soft {sc['legibility_soft']:.3f})", fontsize=9)
         display(self.fig)  # noqa: F821 (IPython's display renders the PNG here)
         total = time.perf_counter() - t0
@@ -192,15 +195,16 @@ class Explorer:
 
 explorer = Explorer()
 o_star = scn0.observers[scn0.target_observer_index]
-init = dict(scenario=SCENARIO, lambda_sim=40.0, lambda_fov=1.0, heading_deg=float(round(math.degrees(o_star.heading))),
-            fov_deg=float(round(math.degrees(o_star.fov))))
+LAMBDAS = legibility_weight_names()  # one slider per registered legibility term's λ, ranges from its registration
+init = dict(scenario=SCENARIO, **{k: WEIGHTS[k].default for k in LAMBDAS},
+            heading_deg=float(round(math.degrees(o_star.heading))), fov_deg=float(round(math.degrees(o_star.fov))))
 try:
     import ipywidgets as widgets
 
     controls = dict(
         scenario=widgets.Dropdown(options=NAMES, value=init["scenario"], description="scenario"),
-        lambda_sim=widgets.FloatSlider(value=init["lambda_sim"], min=0.0, max=120.0, step=1.0, description="λ_sim"),
-        lambda_fov=widgets.FloatSlider(value=init["lambda_fov"], min=0.0, max=5.0, step=0.05, description="λ_fov"),
+        **{k: widgets.FloatSlider(value=init[k], min=WEIGHTS[k].slider[0], max=WEIGHTS[k].slider[1],
+                                  step=WEIGHTS[k].slider[2], description=k.replace("lambda_", "λ_")) for k in LAMBDAS},
         heading_deg=widgets.FloatSlider(value=init["heading_deg"], min=-180, max=180, step=5,
                                         description="O* heading°"),
         fov_deg=widgets.FloatSlider(value=init["fov_deg"], min=10, max=360, step=5, description="O* FOV°"),
