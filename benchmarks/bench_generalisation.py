@@ -12,8 +12,10 @@ non-target diners, each gated by its own view, of the Eq. 11-weighted probabilit
     python benchmarks/bench_generalisation.py --n 50 --seed 1000          # the report range
     python benchmarks/bench_generalisation.py --n 50 --seed 0 --sim-form belief --reuse out.json
 
-``--sim-form`` swaps C_Sim in this process (:mod:`legibot_jax.legibility_objectives`); ``--reuse`` takes
-the baseline runs and ceilings (which do not depend on C_Sim) from an earlier ``--out`` file.
+``--sim-form``, ``--observers``, ``--scale`` and ``--enough`` set the planner's ``sim_form``,
+``observers``, ``belief_scale`` and ``belief_cap`` on every scene (``PlannerConfig``, as a scenario's
+``[planner]`` table would); ``--reuse`` takes the baseline runs and ceilings (which do not depend on
+them) from an earlier ``--out`` file.
 Prints the per-scene table and a summary against the issue's goals; ``--out`` writes everything as JSON.
 """
 
@@ -85,14 +87,13 @@ def _run(scn, planner, weights) -> dict:
 _STATE: dict = {}
 
 
-def _init(sim_form, form_kw, weight_over):
+def _init(planner_over, weight_over):
     import legibot_jax.cli as cli
+    from legibot_jax.types import PlannerConfig
 
     cli.enable_compilation_cache()
-    if sim_form != "default":
-        from legibot_jax.legibility_objectives import use_sim_form
-
-        use_sim_form(sim_form, **form_kw)
+    PlannerConfig(**planner_over)  # InputError naming planner.<field> before any work
+    _STATE["planner"] = planner_over
     _STATE["over"] = weight_over
 
 
@@ -103,6 +104,10 @@ def _work(job):
     from legibot_jax.types import make_weights
 
     scn = _scene(key)
+    if _STATE.get("planner"):
+        import dataclasses
+
+        scn = dataclasses.replace(scn, planner={**scn.planner, **_STATE["planner"]})
     w = {k: float(v) for k, v in scn.weights._asdict().items()}
     w.update(_STATE.get("over", {}))
     weights = make_weights(**w)
@@ -247,6 +252,44 @@ def print_report(records: list[dict], meta: dict) -> dict:
     return summaries
 
 
+def forms_table(files: list[str], group: str) -> str:
+    """One row per ``--out`` file (a C_Sim form / observers setting), the goal figures of ``group`` under
+    both observer models, and each file's L_soft against the first file's, scene by scene."""
+    datas = [json.loads(Path(f).read_text()) for f in files]
+    head = ["sim_form, observers", "mean efficiency d / g [n]", "within +15 %: d / g", "L_hard where ceiling 1, d / g",
+            "legible < baseline − 0.02, d / g", "L_soft d / g", "others' P(G*) d / g", "overhead mean / max [> 1.15]",
+            "collision runs / arrival", "ΔL_soft vs first d / g (better / worse by 0.01)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    first = {r["scene"]: r for r in datas[0]["records"]}
+
+    def fmt(x):
+        return "–" if x is None else f"{x:.2f}"
+
+    for d in datas:
+        recs = [r for r in d["records"] if r["group"] == group]
+        s = summarise(recs)
+        kw = d["meta"].get("form_kw", {})
+        name = f"{kw.get('sim_form', d['meta'].get('sim_form', 'default'))}, {kw.get('observers', 'target')}"
+        extra = [f"{k.replace('belief_', '')} = {v:g}" for k, v in kw.items() if k.startswith("belief_")]
+        name += "".join(f", {e}" for e in extra)
+        delta = []
+        for m in MODELS:
+            x = [r["legible"]["L"][m]["soft"] - first[r["scene"]]["legible"]["L"][m]["soft"]
+                 for r in recs if r["scene"] in first]
+            delta.append(f"{np.mean(x):+.3f} ({sum(v > 0.01 for v in x)}/{sum(v < -0.01 for v in x)})")
+        d_, g_ = s["dragan"], s["geodesic"]
+        lines.append("| " + " | ".join([
+            name, f"{fmt(d_['efficiency_mean'])} / {fmt(g_['efficiency_mean'])} [{d_['headroom_scenes']} / {g_['headroom_scenes']}]",
+            f"{fmt(d_['efficiency_within_budget'])} / {fmt(g_['efficiency_within_budget'])}",
+            f"{fmt(d_['L_hard_where_ceiling_1'])} / {fmt(g_['L_hard_where_ceiling_1'])}",
+            f"{d_['worse_than_baseline']} / {g_['worse_than_baseline']}",
+            f"{d_['L_soft_legible']:.3f} / {g_['L_soft_legible']:.3f}",
+            f"{fmt(d_['others_p_target_legible'])} / {fmt(g_['others_p_target_legible'])}",
+            f"{s['overhead_mean']:.3f} / {s['overhead_max']:.2f} [{s['overhead_over_1.15']}]",
+            f"{s['legible_collision_runs']} / {100 * s['legible_arrival']:.0f} %", " / ".join(delta)]) + " |")
+    return "\n".join(lines)
+
+
 def _commit() -> str:
     try:
         root = Path(__file__).resolve().parents[1]
@@ -267,15 +310,26 @@ def main(argv=None) -> int:
     ap.add_argument("--no-paper", action="store_true", help="leave out the paper's four restaurant runs")
     ap.add_argument("--samples", type=int, default=20_000, help="ceiling-search candidates per scene (default 20,000)")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
-    ap.add_argument("--sim-form", default="default", help="C_Sim form (legibility_objectives.SIM_FORMS)")
-    ap.add_argument("--scale", type=float, default=None, help="the form's scale κ (belief)")
-    ap.add_argument("--enough", type=float, default=None, help="the belief form's cap c on P(G*)")
+    ap.add_argument("--sim-form", default=None, help="planner.sim_form: default, paper or belief (default: the scenes')")
+    ap.add_argument("--observers", default=None, help="planner.observers: target or all (default: the scenes')")
+    ap.add_argument("--scale", type=float, default=None, help="planner.belief_scale κ")
+    ap.add_argument("--enough", type=float, default=None, help="planner.belief_cap c on P(G*)")
     ap.add_argument("--set", action="append", default=[], metavar="WEIGHT=VALUE", help="override a weight")
     ap.add_argument("--reuse", help="take baseline runs and ceilings from this earlier --out JSON")
     ap.add_argument("--out", help="write all records and summaries as JSON")
     ap.add_argument("--from-json", help="print the tables of an earlier --out file (runs nothing)")
     ap.add_argument("--compare", help="with --from-json: per-scene L_soft differences against this --out file")
+    ap.add_argument("--forms", nargs="+", metavar="OUT.json",
+                    help="print one row per earlier --out file (forms side by side, random and paper groups; runs nothing)")
     args = ap.parse_args(argv)
+    if args.forms:
+        groups = [g for g in ("random", "paper") if any(r["group"] == g for r in
+                                                        json.loads(Path(args.forms[0]).read_text())["records"])]
+        for g in groups:
+            print(f"# {g} scenes")
+            print(forms_table(args.forms, g))
+            print()
+        return 0
     if args.from_json:
         data = json.loads(Path(args.from_json).read_text())
         records = data["records"]
@@ -293,7 +347,8 @@ def main(argv=None) -> int:
     for kv in args.set:
         k, _, v = kv.partition("=")
         over[k] = float(v)
-    form_kw = {k: v for k, v in (("scale", args.scale), ("enough", args.enough)) if v is not None}
+    form_kw = {k: v for k, v in (("sim_form", args.sim_form), ("observers", args.observers),
+                                 ("belief_scale", args.scale), ("belief_cap", args.enough)) if v is not None}
     keys = [] if args.no_paper else list(PAPER)
     keys += [(args.seed, i) for i in range(args.start, args.start + args.n)]
     reuse = {}
@@ -307,10 +362,10 @@ def main(argv=None) -> int:
         import multiprocessing as mp
 
         with ProcessPoolExecutor(args.jobs, mp.get_context("spawn"), initializer=_init,
-                                 initargs=(args.sim_form, form_kw, over)) as ex:
+                                 initargs=(form_kw, over)) as ex:
             records = list(ex.map(_work, jobs))
     else:
-        _init(args.sim_form, form_kw, over)
+        _init(form_kw, over)
         records = []
         for j in jobs:
             records.append(_work(j))
@@ -319,7 +374,7 @@ def main(argv=None) -> int:
                   f"{r['baseline']['L']['dragan']['soft']:.3f} ceiling {r['ceiling']['dragan']['soft']:.3f} "
                   f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
     meta = {"commit": _commit(), "n": args.n, "seed": args.seed, "start": args.start, "samples": args.samples,
-            "sim_form": args.sim_form, "form_kw": form_kw, "weights_override": over,
+            "sim_form": form_kw.get("sim_form", "default"), "form_kw": form_kw, "weights_override": over,
             "wall_s": time.perf_counter() - t0}
     summaries = print_report(records, meta)
     if args.out:

@@ -97,10 +97,66 @@ def load_with_overrides(args) -> "object":
         over["horizon"] = args.horizon
     scn = dataclasses.replace(scn, planner=over)
     try:
+        scn = with_objective_args(scn, args)
         scn.config, scn.weights  # validate
     except InputError as e:
         if e.field == "planner.horizon" and getattr(args, "horizon", None) is not None:
             raise InputError("--horizon", e.expected, e.got) from None
+        raise
+    return scn
+
+
+#: ``PlannerConfig`` fields that choose the legibility objective, and their CLI flags.
+OBJECTIVE_FLAGS = {"sim_form": "--sim-form", "observers": "--observers"}
+
+
+def add_objective_args(p: argparse.ArgumentParser) -> None:
+    """``--sim-form`` and ``--observers`` (the scenario's ``[planner]`` values otherwise)."""
+    from legibot_jax.types import OBSERVER_SETS, SIM_FORMS
+
+    p.add_argument("--sim-form", metavar="FORM", help=f"C_Sim form: {', '.join(SIM_FORMS)} "
+                   "(default: the scenario's planner.sim_form, else default)")
+    p.add_argument("--observers", metavar="WHO", help=f"who must read the intent: {', '.join(OBSERVER_SETS)} "
+                   "(default: the scenario's planner.observers, else target)")
+
+
+def objective_overrides(args) -> dict:
+    """The ``PlannerConfig`` overrides given by ``--sim-form`` / ``--observers``, checked.
+
+    Raises:
+        InputError: naming the flag and ``planner.sim_form`` / ``planner.observers``.
+    """
+    from legibot_jax.types import OBSERVER_SETS, SIM_FORMS
+
+    over = {}
+    for key, allowed in (("sim_form", SIM_FORMS), ("observers", OBSERVER_SETS)):
+        v = getattr(args, key, None)
+        if v is None:
+            continue
+        if v not in allowed:
+            raise InputError(f"{OBJECTIVE_FLAGS[key]} (planner.{key})", " or ".join(f'"{a}"' for a in allowed), v)
+        over[key] = v
+    return over
+
+
+def with_objective_args(scn, args):
+    """``scn`` with the ``--sim-form`` / ``--observers`` overrides in its ``[planner]`` table, validated.
+
+    Raises:
+        InputError: naming the flag (and the ``planner.`` field) of a bad value or combination.
+    """
+    import dataclasses
+
+    over = objective_overrides(args)
+    if not over:
+        return scn
+    scn = dataclasses.replace(scn, planner={**scn.planner, **over})
+    try:
+        scn.config
+    except InputError as e:
+        key = e.field[len("planner."):] if e.field.startswith("planner.") else None
+        if key in over:
+            raise InputError(f"{OBJECTIVE_FLAGS[key]} ({e.field})", e.expected, e.got) from None
         raise
     return scn
 
@@ -141,6 +197,7 @@ def add_weight_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--weight", type=weight_assignment, action="append", metavar="NAME=VALUE",
                    help="set any weight (repeatable): " + ", ".join(weight_names()) + " (ranges and defaults: README, "
                         "Parameters; default: the scenario's [planner] value, else the registered default)")
+    add_objective_args(p)
 
 
 def _cmd_plan(args) -> int:

@@ -112,15 +112,20 @@ def clearances(points: jax.Array, scene: Scene, dt: float) -> tuple[jax.Array, j
     return dc - r, dg - r
 
 
+def target_observer_index(scene: Scene) -> jax.Array:
+    """``()`` int32 slot of O*: the given target observer, else the observer nearest G*."""
+    g = scene.goals[scene.target]
+    d = jnp.where(scene.observer_mask, safe_norm(scene.observers[:, :2] - g), jnp.inf)
+    return jnp.where(scene.target_observer >= 0, scene.target_observer, jnp.argmin(d))
+
+
 def target_observer(scene: Scene) -> tuple[jax.Array, jax.Array]:
-    """O*: the given target observer, else the observer nearest G*.
+    """O*: the given target observer, else the observer nearest G* (:func:`target_observer_index`).
 
     Returns:
         ``(4,)`` observer row (x, y, heading, fov) and ``()`` bool "an observer exists".
     """
-    g = scene.goals[scene.target]
-    d = jnp.where(scene.observer_mask, safe_norm(scene.observers[:, :2] - g), jnp.inf)
-    idx = jnp.where(scene.target_observer >= 0, scene.target_observer, jnp.argmin(d))
+    idx = target_observer_index(scene)
     has = jnp.any(scene.observer_mask)
     # Without observers, a harmless stand-in (full FOV) keeps every gradient finite; callers mask with ``has``.
     stand_in = jnp.array([0.0, 0.0, 0.0, 2 * jnp.pi], scene.observers.dtype)
@@ -315,7 +320,33 @@ def observer_log_odds(points: jax.Array, scene: Scene) -> jax.Array:
 
 
 def sim_cost(path, scene, weights, ctx, config, exact=False):
-    r"""C_Sim of Eq. 2 with the legibility-aware similarity of Eq. 7.
+    r"""C_Sim of Eq. 2, in the form ``config.sim_form`` names (static: the choice is made while tracing).
+
+    * ``"default"``: :func:`default_sim`;
+    * ``"paper"``: :func:`legibot_jax.legibility_objectives.paper_sim_term` (Eq. 2/3/7 literally);
+    * ``"belief"``: :func:`legibot_jax.legibility_objectives.belief_sim` (the FOV-gated observer's belief).
+
+    ``config.observers == "all"`` makes the default and belief forms also ask the other diners who see
+    the robot to read that it is not coming to them.
+
+    Args:
+        path: ``(w+1, 2)``.
+        scene, weights, ctx, config: As for every term.
+        exact: Report (True) or surrogate (False) form.
+
+    Returns:
+        ``()``.
+    """
+    if config.sim_form == "default":
+        return default_sim(path, scene, weights, ctx, config, exact)
+    from legibot_jax import legibility_objectives as lo
+
+    fn = {"paper": lo.paper_sim_term, "belief": lo.belief_sim}[config.sim_form]
+    return fn(path, scene, weights, ctx, config, exact)
+
+
+def default_sim(path, scene, weights, ctx, config, exact=False):
+    r"""C_Sim of Eq. 2 with the legibility-aware similarity of Eq. 7 (``sim_form = "default"``).
 
     The paper's form is
 
@@ -361,6 +392,12 @@ def sim_cost(path, scene, weights, ctx, config, exact=False):
 
     Steps are also weighted by :func:`early_weights` (``weights.sim_early``).
 
+    With ``config.observers == "all"`` every other real observer o, at its table :math:`G_o`
+    (:func:`legibot_jax.legibility_objectives.diner_goals`), reads the pair (G_o, G*) wherever it sees the
+    robot: the step adds :math:`\frac{1}{|O'|}\sum_{o \in O'} v_o(q_t)\, k_{G_o} h_{G_o}(q_t)
+    \big([\cos_{G_o,t}]_+ + 1 - \cos_{G^*,t}\big)` (a diner at G* itself reads every pair, averaged like
+    O*). Motion they do not see costs them nothing.
+
     Args:
         path: ``(w+1, 2)``.
         scene, weights, config: As for every term.
@@ -391,6 +428,16 @@ def sim_cost(path, scene, weights, ctx, config, exact=False):
     seen = _hinge(cos, exact, eps=0.05) + 1.0 - cos[scene.target][None]  # (G, T), in [0, 3]
     pair = vis[None] * seen + (1.0 - vis[None]) * 3.0
     step = jnp.sum(k[:, None] * h * pair, axis=0) / n_other  # (T,)
+    if config.observers == "all":
+        from legibot_jax import legibility_objectives as lo
+
+        mine = lo.diner_goals(scene)  # (O,)
+        own = (mine[:, None] == jnp.arange(scene.goals.shape[0])[None]) & other[None]  # (O, G)
+        reads = jnp.where((mine == scene.target)[:, None], other[None] / n_other, own.astype(q.dtype))  # (O, G)
+        others = lo.other_observers(scene)  # (O,)
+        v_all = lo.all_visibility(q, scene, config.vis_sharpness, exact)  # (O, T)
+        per_obs = v_all * jnp.einsum("og,gt->ot", reads, k[:, None] * h * seen)  # (O, T)
+        step = step + jnp.sum(jnp.where(others[:, None], per_obs, 0.0), axis=0) / jnp.maximum(jnp.sum(others), 1)
     gate = travel_gate(q, scene, exact) * early_weights(q.shape[0], weights.sim_early)
     return walker_gate(scene, ctx.expected[scene.target], config) * jnp.sum(gate * step)
 

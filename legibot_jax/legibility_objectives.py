@@ -1,20 +1,22 @@
-r"""Alternative C_Sim forms, for measuring which legibility objective generalises (issue 12).
+r"""The C_Sim forms the planner can optimise (``PlannerConfig.sim_form``), and who reads them (``observers``).
 
-Nothing here is wired into the planner: :func:`use_sim_form` swaps the ``"sim"`` entry of
-:data:`legibot_jax.costs.TERMS` in the current process (before the planner first compiles), which is
-how ``benchmarks/bench_generalisation.py --sim-form`` compares forms closed loop. Landing a form in
-the core means a ``sim_form`` config switch that picks one of these term functions.
+:func:`legibot_jax.costs.sim_cost` dispatches on the static ``config.sim_form`` (:data:`SIM_FORMS`):
 
-Forms (:data:`SIM_FORMS`):
-
-* ``"default"``: :func:`legibot_jax.costs.sim_cost` as it is.
+* ``"default"``: :func:`legibot_jax.costs.default_sim`, the paper's Eq. 2/7 with this project's departures
+  (README, "Paper equations → code").
 * ``"paper"``: the paper's Eq. 2 with Eq. 7 literally (:func:`paper_sim`), against the time-aligned
-  expected paths ξ̃^G, with v(q) and h(q) as written; C_FOV (Eq. 6) is :func:`paper_fov`.
+  expected paths ξ̃^G, with v(q) and h(q) as written. Eq. 6 as written is :func:`paper_fov`; the planner's
+  C_FOV term (:func:`legibot_jax.costs.fov_cost`) is Eq. 6 times the travel gate, which is 1 until arrival.
 * ``"belief"``: the FOV-gated observer's own belief (:func:`belief_sim`): each step costs the belief it
   leaves in the unintended goals if O* sees it, and the prior's if O* does not. Being seen never pays
   for moving toward an unintended goal, and no special-case gate is needed.
 
-All functions are pure and jittable; shapes are written ``(T, 2)`` etc. with T = w steps.
+With ``config.observers == "all"`` the ``"default"`` and ``"belief"`` forms also ask every other diner
+who sees the robot to read correctly whether it is coming to them (:func:`diner_goals` gives each
+observer its table); the paper models one observer, so ``"paper"`` takes ``"target"`` only.
+
+All functions are pure and jittable; shapes are written ``(T, 2)`` etc. with T = w steps, G goal slots,
+O observer slots.
 """
 
 from __future__ import annotations
@@ -22,15 +24,15 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-#: Names accepted by :func:`use_sim_form`.
-SIM_FORMS = ("default", "paper", "belief")
+from legibot_jax.types import OBSERVER_SETS, SIM_FORMS  # noqa: F401  (the accepted values, re-exported)
+
 #: Smoothing of norms in the paper form, m or m/s: tiny, so values are the written ones to ~1e-12.
 _EPS = 1e-6
 
 
-def _norm(x: jax.Array) -> jax.Array:
+def _norm(x: jax.Array, eps: float = _EPS) -> jax.Array:
     r"""Smoothed norm ``(*, 2) -> (*)``: :math:`\sqrt{|x|^2 + \epsilon^2}` (finite gradient at 0)."""
-    return jnp.sqrt(jnp.sum(x * x, axis=-1) + _EPS ** 2)
+    return jnp.sqrt(jnp.sum(x * x, axis=-1) + eps ** 2)
 
 
 def deviation(q: jax.Array, observer: jax.Array) -> jax.Array:
@@ -65,7 +67,7 @@ def visibility_step(q: jax.Array, observer: jax.Array, exact: bool = True, sharp
 
 def paper_sim(path: jax.Array, expected: jax.Array, goals: jax.Array, goal_mask: jax.Array, target,
               observer: jax.Array, has_observer, dt: float, *, exact: bool = True,
-              sharpness: float = 80.0) -> jax.Array:
+              sharpness: float = 80.0, eps: float = _EPS) -> jax.Array:
     r"""The paper's C_Sim (Eq. 2) with its legibility-aware similarity (Eq. 7), literally.
 
     .. math::
@@ -80,7 +82,10 @@ def paper_sim(path: jax.Array, expected: jax.Array, goals: jax.Array, goal_mask:
 
     with :math:`\tilde\xi^G` the expected (C_Task-optimal) path to G predicted from the robot's position,
     compared step by step (time-aligned), and v the target observer's visibility step (Eq. 5; 1 for every
-    step without an observer). For G = G*, h = 1. Norms are smoothed by 1e-6 only.
+    step without an observer). For G = G*, h = 1. Every norm is smoothed, :math:`\sqrt{|x|^2 + \epsilon^2}`:
+    by 1e-6 by default (the written values to ~1e-12), by ``costs.VEL_EPS`` = 0.05 inside the planner, where
+    a zero velocity (the robot at rest, an expected path that has arrived) or a waypoint on a goal would
+    otherwise give gradients of order 1/ε.
 
     Args:
         path: ``(T+1, 2)`` ξ, first row the robot, m.
@@ -92,6 +97,8 @@ def paper_sim(path: jax.Array, expected: jax.Array, goals: jax.Array, goal_mask:
         has_observer: bool, whether O* exists.
         dt: Δt, s.
         exact: the visibility step (report) or its sigmoid of sharpness ``sharpness`` 1/rad (optimise).
+        sharpness: k of the sigmoid, 1/rad.
+        eps: ε of the smoothed norms, m/s and m.
 
     Returns:
         ``()`` C_Sim.
@@ -99,10 +106,10 @@ def paper_sim(path: jax.Array, expected: jax.Array, goals: jax.Array, goal_mask:
     v = (path[1:] - path[:-1]) / dt  # (T, 2)
     ve = (expected[:, 1:] - expected[:, :-1]) / dt  # (G, T, 2)
     q = path[1:]  # (T, 2)
-    cos = jnp.sum(v[None] * ve, -1) / (_norm(v)[None] * _norm(ve))  # (G, T)
+    cos = jnp.sum(v[None] * ve, -1) / (_norm(v, eps)[None] * _norm(ve, eps))  # (G, T)
     vis = jnp.where(has_observer, visibility_step(q, observer, exact, sharpness), 1.0)  # (T,)
-    d_star = _norm(q - goals[target])  # (T,)
-    d_g = _norm(q[None] - goals[:, None])  # (G, T)
+    d_star = _norm(q - goals[target], eps)  # (T,)
+    d_g = _norm(q[None] - goals[:, None], eps)  # (G, T)
     is_target = jnp.arange(goals.shape[0]) == target
     h = jnp.where(is_target[:, None], 1.0, d_star[None] / d_g)  # (G, T)
     sim = jnp.sum(vis[None] * h * cos, axis=1)  # (G,)
@@ -116,83 +123,113 @@ def paper_fov(path: jax.Array, observer: jax.Array, has_observer) -> jax.Array:
 
 
 def paper_sim_term(path, scene, weights, ctx, config, exact=False):
-    """:func:`paper_sim` with the cost table's signature (``costs.TERMS``); ``ctx.expected`` is ξ̃^G."""
+    """:func:`paper_sim` with the cost table's signature (``sim_form = "paper"``); ``ctx.expected`` is ξ̃^G.
+
+    Norms are smoothed by ``costs.VEL_EPS`` (see :func:`paper_sim`).
+    """
     from legibot_jax import costs
 
     obs, has_obs = costs.target_observer(scene)
     return paper_sim(path, ctx.expected, scene.goals, scene.goal_mask, scene.target, obs, has_obs, config.dt,
-                     exact=exact, sharpness=config.vis_sharpness)
+                     exact=exact, sharpness=config.vis_sharpness, eps=costs.VEL_EPS)
 
 
-def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False, *, scale: float = 4.0,
-               beta: float = 1.0, enough: float | None = None) -> jax.Array:
-    r"""C_Sim as the FOV-gated observer's belief: what each step leaves unread.
+def diner_goals(scene) -> jax.Array:
+    """The table of every observer: the index of the real goal nearest to it. ``() -> (O,)`` int32."""
+    d = _norm(scene.observers[:, None, :2] - scene.goals[None])  # (O, G)
+    return jnp.argmin(jnp.where(scene.goal_mask[None], d, jnp.inf), axis=1)
+
+
+def other_observers(scene) -> jax.Array:
+    """``(O,)`` bool: the real observers other than O* (:func:`legibot_jax.costs.target_observer_index`)."""
+    from legibot_jax import costs
+
+    idx = costs.target_observer_index(scene)
+    return scene.observer_mask & (jnp.arange(scene.observers.shape[0]) != idx)
+
+
+def all_visibility(q: jax.Array, scene, sharpness: float, exact: bool) -> jax.Array:
+    """v_o(q_t) of Eq. 4–5 for every observer slot: ``(T, 2) -> (O, T)`` (padded slots read a harmless FOV)."""
+    from legibot_jax import costs
+
+    obs = scene.observers.at[:, 3].set(jnp.maximum(scene.observers[:, 3], 1e-3))
+    return jax.vmap(lambda o: costs.visibility(q, o, sharpness, exact))(obs)
+
+
+def goal_belief(q: jax.Array, scene, beta: float = 1.0) -> jax.Array:
+    r"""The textbook observer's belief in every goal, watching since the delivery's origin.
+
+    .. math:: P(G\mid q) = \frac{e^{-\beta\Lambda_G(q)}}{\sum_{G'} e^{-\beta\Lambda_{G'}(q)}}
+
+    with :math:`\Lambda_G` of :func:`legibot_jax.costs.observer_log_odds` (Λ_{G*} = 0, uniform prior).
+
+    Args:
+        q: ``(T, 2)`` positions.
+        scene: Goals, target, origin.
+        beta: Rationality β, 1/m.
+
+    Returns:
+        ``(G, T)``, each column summing to 1 over the real goals (0 on padded slots).
+    """
+    from legibot_jax import costs
+
+    lam = costs.observer_log_odds(q, scene)  # (G, T)
+    is_target = jnp.arange(scene.goals.shape[0]) == scene.target
+    real = (scene.goal_mask | is_target)[:, None]
+    e = jnp.where(real, jnp.exp(-beta * jnp.where(real, lam, 0.0)), 0.0)
+    return e / jnp.sum(e, axis=0)
+
+
+def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False, *, beta: float = 1.0) -> jax.Array:
+    r"""C_Sim as the FOV-gated observer's belief: what each step leaves unread (``sim_form = "belief"``).
 
     .. math::
 
-        C = s\,\kappa \sum_t g_t w_t \Big[v(q_t)\,\big(1 - P(G^*\mid q_t)\big) + \big(1 - v(q_t)\big)\big(1 - P_0(G^*)\big)\Big],
-        \qquad P(G^*\mid q) = \Big(\sum_{G} e^{-\beta \Lambda_G(q)}\Big)^{-1}
+        C = s\,\kappa \sum_t g_t w_t \Big[v^*(q_t)\,[c - P(G^*\mid q_t)]_+ + \big(1 - v^*(q_t)\big)[c - P_0]_+
+            + \frac{1}{|O'|}\sum_{o \in O'} v_o(q_t)\, r_o(q_t)\Big]
 
-    with :math:`\Lambda_G` the textbook observer's log-odds of G* over G since the delivery's origin
-    (:func:`legibot_jax.costs.observer_log_odds`, Λ_{G*} = 0), :math:`P_0 = 1/N` the uniform prior, v the
-    target observer's visibility, :math:`g_t` the travel gate, :math:`w_t` the early weights, s the walker
-    gate, κ = ``scale``. A step out of view costs what the observer believed before seeing anything; in view
-    it costs the belief there, so entering the view toward an unintended table costs more than staying out
-    of it. It depends only on positions; no h is needed (the belief saturates by itself). With ``enough``
-    = c, both beliefs are replaced by the shortfall :math:`[c - P]_+` (smoothed): once the observer gives G*
-    the probability c, the step costs nothing more, so the robot stops paying path length for legibility
-    (the role the default form's confidence gate plays).
+    with :math:`P(G\mid q)` of :func:`goal_belief`, :math:`P_0 = 1/N` the uniform prior, :math:`v^*` the target
+    observer's visibility, :math:`g_t` the travel gate, :math:`w_t` the early weights, s the walker gate,
+    κ = ``config.belief_scale`` and c = ``config.belief_cap`` (c = 1: no cap; the hinge is a softplus of
+    temperature 0.02 while optimising). A step out of view costs what the observer believed before seeing
+    anything; in view it costs the belief there, so entering the view toward an unintended table costs
+    more than staying out of it. It depends only on positions; no h is needed (the belief saturates by
+    itself). Once the observer gives G* the probability c the step costs nothing more, so the robot stops
+    paying path length for legibility it no longer needs.
+
+    With ``config.observers == "all"``, O' holds the other real observers, each at its table
+    :math:`G_o` (:func:`diner_goals`), and :math:`r_o` is its misreading of "is it coming to me":
+    :math:`[P(G_o\mid q) - (1 - c)]_+` for a diner at another table, :math:`[c - P(G^*\mid q)]_+` for one at
+    the target's. Motion they do not see costs them nothing (only O* must be shown the robot).
 
     Args:
         path: ``(T+1, 2)``.
         scene, weights, ctx, config: As for every cost term.
-        exact: Hard visibility (report) or its surrogate (optimise).
-        scale: κ.
+        exact: Hard visibility and hinges (report) or their surrogates (optimise).
         beta: Observer rationality, 1/m.
-        enough: Belief c in G* beyond which a step costs nothing; ``None`` for no cap.
 
     Returns:
         ``()``.
     """
     from legibot_jax import costs
 
+    c = config.belief_cap
+    short = (lambda x: jnp.maximum(x, 0.0)) if exact else (lambda x: 0.02 * jax.nn.softplus(x / 0.02))
     q = path[1:]
-    lam = costs.observer_log_odds(q, scene)  # (G, T)
+    p = goal_belief(q, scene, beta)  # (G, T)
+    p_star = p[scene.target]  # (T,)
     is_target = jnp.arange(scene.goals.shape[0]) == scene.target
-    real = scene.goal_mask | is_target
-    z = jnp.sum(jnp.where(real[:, None], jnp.exp(-beta * jnp.where(real[:, None], lam, 0.0)), 0.0), axis=0)
-    p_star = 1.0 / z  # (T,)
-    p0 = 1.0 / jnp.maximum(jnp.sum(real), 1)
+    p0 = 1.0 / jnp.maximum(jnp.sum(scene.goal_mask | is_target), 1)
     obs, has_obs = costs.target_observer(scene)
     vis = jnp.where(has_obs, costs.visibility(q, obs, config.vis_sharpness, exact), 1.0)
-    if enough is None:
-        step = vis * (1.0 - p_star) + (1.0 - vis) * (1.0 - p0)
-    else:  # the shortfall below `enough`, a softplus of temperature 0.02 (exact hinge for the report)
-        short = (lambda x: jnp.maximum(x, 0.0)) if exact else (lambda x: 0.02 * jax.nn.softplus(x / 0.02))
-        step = vis * short(enough - p_star) + (1.0 - vis) * short(enough - p0)
+    step = vis * short(c - p_star) + (1.0 - vis) * short(c - p0)  # (T,)
+    if config.observers == "all":
+        mine = diner_goals(scene)  # (O,)
+        p_mine = p[mine]  # (O, T)
+        at_target = (mine == scene.target)[:, None]
+        wrong = jnp.where(at_target, short(c - p_star)[None], short(p_mine - (1.0 - c)))  # (O, T)
+        others = other_observers(scene)
+        v_all = all_visibility(q, scene, config.vis_sharpness, exact)  # (O, T)
+        step = step + jnp.sum(jnp.where(others[:, None], v_all * wrong, 0.0), axis=0) / jnp.maximum(jnp.sum(others), 1)
     gate = costs.travel_gate(q, scene, exact) * costs.early_weights(q.shape[0], weights.sim_early)
-    return scale * costs.walker_gate(scene, ctx.expected[scene.target], config) * jnp.sum(gate * step)
-
-
-def use_sim_form(name: str, **kw) -> None:
-    """Make ``name`` the planner's C_Sim in this process (call before the planner first compiles).
-
-    Args:
-        name: One of :data:`SIM_FORMS`.
-        **kw: Keyword arguments of the form's function (``scale`` for ``"belief"``).
-
-    Raises:
-        InputError: an unknown form.
-    """
-    from functools import partial
-
-    from legibot_jax import costs
-    from legibot_jax.errors import InputError
-
-    if name not in SIM_FORMS:
-        raise InputError("sim_form", " or ".join(f'"{f}"' for f in SIM_FORMS), name)
-    original = getattr(use_sim_form, "_original", None) or costs.TERMS["sim"]
-    use_sim_form._original = original
-    fn = {"default": original.fn, "paper": paper_sim_term, "belief": partial(belief_sim, **kw)}[name]
-    costs.TERMS["sim"] = original._replace(fn=fn)
-    jax.clear_caches()
+    return config.belief_scale * costs.walker_gate(scene, ctx.expected[scene.target], config) * jnp.sum(gate * step)

@@ -200,6 +200,11 @@ def make_weights(**overrides: float) -> Weights:
 #: Newton needs ~15–20 iterations where Adam needs ~80, each ~5 gradients' worth (README, Benchmarks).
 DEFAULT_ITERS = {"adam": (80, 80, 80), "lbfgs": (80, 80, 80), "newton": (20, 20, 12)}
 
+#: Values of ``PlannerConfig.sim_form``: the C_Sim the planner optimises (README, Parameters).
+SIM_FORMS = ("default", "paper", "belief")
+#: Values of ``PlannerConfig.observers``: who must read the robot's intent.
+OBSERVER_SETS = ("target", "all")
+
 #: Largest accepted value of each size-like :class:`PlannerConfig` field (the README's Limits table),
 #: chosen so that one planner's compile and memory stay modest on a 2-core / 24 GB machine: the
 #: planner's arrays grow with horizon × capacities × n_starts, its time with the iteration counts.
@@ -243,6 +248,14 @@ class PlannerConfig:
         sim_reference: Direction C_Sim compares the robot's velocity with: "goal" (default: the straight
             line from each waypoint to each goal, what the textbook observer expects from there) or
             "path" (the paper's time-aligned expected-path velocities, predicted from the robot's position).
+        sim_form: Which C_Sim the planner optimises (:mod:`legibot_jax.legibility_objectives`): "default"
+            (:func:`legibot_jax.costs.sim_cost`, the paper's Eq. 2/7 with this project's departures), "paper"
+            (Eq. 2/3/7 literally, with Eq. 6's C_FOV) or "belief" (the FOV-gated observer's own belief).
+        observers: Who must read the robot's intent: "target" (O* only, as in the paper) or "all" (also
+            every other diner who sees the robot must read that it is not coming to them).
+        belief_scale: κ of the "belief" form: the cost of a step that leaves the observer no belief in G*.
+        belief_cap: c of the "belief" form, in (0, 1]: a step costs only the shortfall of P(G*) below c
+            (1: no cap).
         max_goals: Goal capacity G.
         max_observers: Observer capacity O.
         max_circles: Circle capacity C: moving people (static circles go to the grid).
@@ -270,6 +283,10 @@ class PlannerConfig:
     vis_sharpness: float = 80.0
     h_floor: float = 0.3
     sim_reference: str = "goal"
+    sim_form: str = "default"
+    observers: str = "target"
+    belief_scale: float = 4.0
+    belief_cap: float = 0.6
     max_goals: int = 4
     max_observers: int = 4
     max_circles: int = 16
@@ -310,6 +327,19 @@ class PlannerConfig:
             raise InputError("planner.horizon", "an integer ≥ 3", self.horizon)
         if self.sim_reference not in ("goal", "path"):
             raise InputError("planner.sim_reference", '"goal" or "path"', self.sim_reference)
+        if self.sim_form not in SIM_FORMS:
+            raise InputError("planner.sim_form", " or ".join(f'"{f}"' for f in SIM_FORMS), self.sim_form)
+        if self.observers not in OBSERVER_SETS:
+            raise InputError("planner.observers", " or ".join(f'"{f}"' for f in OBSERVER_SETS), self.observers)
+        if self.sim_form == "paper" and self.observers != "target":
+            raise InputError("planner.observers", '"target" with planner.sim_form = "paper" (the paper '
+                             "models one observer)", self.observers)
+        if (not isinstance(self.belief_scale, (int, float)) or isinstance(self.belief_scale, bool)
+                or not 0 <= self.belief_scale < float("inf")):
+            raise InputError("planner.belief_scale", "a finite number ≥ 0", self.belief_scale)
+        if (not isinstance(self.belief_cap, (int, float)) or isinstance(self.belief_cap, bool)
+                or not 0 < self.belief_cap <= 1):
+            raise InputError("planner.belief_cap", "a number in (0, 1]", self.belief_cap)
         if self.kinematics not in ("holonomic", "unicycle"):
             raise InputError("planner.kinematics", '"holonomic" or "unicycle"', self.kinematics)
         gs = tuple(self.grid_shape)

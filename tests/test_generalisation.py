@@ -1,13 +1,17 @@
-"""Issue 12's measurement side: the random-restaurant generator, the geodesic observer, the gated ceiling
-search, and the paper's literal C_Sim / C_FOV (Eq. 2, 6, 7) against hand computations."""
+"""Issue 12: the random-restaurant generator, the geodesic observer, the gated ceiling search, the paper's
+literal C_Sim / C_FOV (Eq. 2, 6, 7) against hand computations, the selectable objective
+(``planner.sim_form``, ``planner.observers``) and the default against the baseline in closed loop."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from jax.test_util import check_grads
 
 import legibot_jax as lj
 from legibot_jax.cli import main
@@ -15,7 +19,9 @@ from legibot_jax.errors import InputError
 from legibot_jax.evaluation.ceiling import gated_ceilings
 from legibot_jax.evaluation.metrics import point_clearance
 from legibot_jax.evaluation.observer import GeodesicField, cost_to_go, goal_posterior
-from legibot_jax.legibility_objectives import paper_fov, paper_sim
+from legibot_jax import costs
+from legibot_jax.evaluation.legibility import legibility_score
+from legibot_jax.legibility_objectives import belief_sim, diner_goals, paper_fov, paper_sim, paper_sim_term
 from legibot_jax.scenario import Goal, Observer, RobotSpec, Scenario
 from legibot_jax.scenario_random import (random_restaurant, random_restaurant_spec, random_restaurants,
                                          scenario_toml, target_sees_start, write_random_restaurants)
@@ -163,3 +169,146 @@ def test_paper_sim_and_fov_match_a_hand_computation():
     assert c_all == pytest.approx(math.sqrt(5 / 13) / math.sqrt(2) - 1 - 1 / math.sqrt(2), abs=1e-5)
     assert float(paper_fov(path, obs, False)) == 0.0
 
+
+
+# ---- the objective as a planner option -------------------------------------------------------------
+
+def _two_tables(observers="target", sim_form="default"):
+    """G* = (4, 0) and G1 = (0, 4); O* at G*'s table looking at the robot, the diner of G1 beside it, both
+    seeing the whole room (FOV 360°)."""
+    cfg = lj.PlannerConfig(horizon=6, max_goals=3, max_observers=3, max_circles=2, sim_form=sim_form,
+                           observers=observers)
+    scene = lj.make_scene(cfg, goals=np.array([[4.0, 0.0], [0.0, 4.0]]), target=0, robot_xy=(0.0, 0.0),
+                          observers=np.array([[4.8, 0.0, math.pi, 2 * math.pi], [0.0, 4.8, -math.pi / 2, 2 * math.pi]]))
+    return cfg, scene
+
+
+def _ctx(scene, cfg):
+    exp = jnp.stack([jnp.linspace(scene.robot_xy, g, cfg.horizon + 1) for g in scene.goals])
+    return costs.CostContext(scene.goals[scene.target], exp)
+
+
+def _toward(scene, cfg, goal, speed=0.4):
+    d = scene.goals[goal] - scene.robot_xy
+    d = d / jnp.linalg.norm(d)
+    return scene.robot_xy + jnp.arange(cfg.horizon + 1)[:, None] * cfg.dt * speed * d
+
+
+_SIM = jax.jit(costs.sim_cost, static_argnums=(4, 5))
+
+
+@pytest.mark.parametrize("form", ["default", "belief"])
+def test_observers_all_charges_motion_toward_a_watching_diners_own_table(form):
+    w = lj.make_weights()
+    vals = {}
+    for who in ("target", "all"):
+        cfg, scene = _two_tables(who, form)
+        ctx = _ctx(scene, cfg)
+        for g in (0, 1):
+            vals[who, g] = float(_SIM(_toward(scene, cfg, g), scene, w, ctx, cfg, True))
+    assert list(np.asarray(diner_goals(_two_tables()[1]))[:2]) == [0, 1]
+    # heading to G1 misleads G1's diner too: "all" costs more than "target" there ...
+    assert vals["all", 1] > vals["target", 1] + 1e-3
+    # ... and heading to G* costs every diner no more than it cost O* alone, and stays the cheaper choice
+    assert vals["all", 0] - vals["target", 0] < 0.25 * (vals["all", 1] - vals["target", 1])
+    assert vals["all", 0] < vals["all", 1]
+
+
+def test_sim_cost_dispatches_on_the_config_and_every_form_has_finite_gradients():
+    w = lj.make_weights()
+    for form, who in (("paper", "target"), ("belief", "target"), ("belief", "all"), ("default", "all")):
+        cfg, scene = _two_tables(who, form)
+        ctx = _ctx(scene, cfg)
+        path = _toward(scene, cfg, 0) + jnp.array([0.0, 0.1])
+        ref = {"paper": paper_sim_term, "belief": belief_sim}.get(form)
+        if ref is not None:
+            assert float(costs.sim_cost(path, scene, w, ctx, cfg)) == pytest.approx(float(ref(path, scene, w, ctx, cfg)))
+        with jax.enable_x64(True):
+            f64 = lambda t: jax.tree_util.tree_map(  # noqa: E731
+                lambda a: a.astype(jnp.float64) if jnp.issubdtype(a.dtype, jnp.floating) else a, t)
+            sc, ww, cx = f64(scene), f64(w), f64(ctx)
+            fn = jax.jit(lambda x: costs.sim_cost(x, sc, ww, cx, cfg))
+            # a path, and every step of zero length (the robot at rest: the cosines' singular point)
+            for p in (jnp.asarray(path, jnp.float64), jnp.repeat(sc.robot_xy[None], cfg.horizon + 1, axis=0)):
+                assert np.isfinite(float(fn(p)))
+                check_grads(fn, (p,), order=1, modes=("rev",), atol=1e-4, rtol=1e-3)
+            on_goal = jnp.linspace(sc.robot_xy, sc.goals[1], cfg.horizon + 1)  # ends on an unintended goal
+            assert np.isfinite(float(fn(on_goal))) and np.all(np.isfinite(np.asarray(jax.grad(fn)(on_goal))))
+    # the form changes the plan's cost, not only a label
+    cfg_d, scene = _two_tables()
+    cfg_b = cfg_d.replace(sim_form="belief")
+    path = _toward(scene, cfg_d, 1)
+    assert float(costs.sim_cost(path, scene, w, _ctx(scene, cfg_d), cfg_d)) != pytest.approx(
+        float(costs.sim_cost(path, scene, w, _ctx(scene, cfg_b), cfg_b)))
+
+
+def _toml_with(tmp_path, **planner):
+    text = scenario_toml(random_restaurant_spec(2000, 1))
+    extra = "".join(f'{k} = {v!r}\n'.replace("'", '"') for k, v in planner.items())
+    p = tmp_path / "scene.toml"
+    p.write_text(text.replace("[planner]\n", "[planner]\n" + extra))
+    return p
+
+
+def test_sim_form_and_observers_are_read_from_toml_and_bad_values_name_the_key(tmp_path):
+    scn = lj.load_scenario(_toml_with(tmp_path, sim_form="belief", observers="all", belief_cap=0.7))
+    assert (scn.config.sim_form, scn.config.observers, scn.config.belief_cap) == ("belief", "all", 0.7)
+    d = lj.load_scenario(_toml_with(tmp_path)).config
+    assert (d.sim_form, d.observers) == ("default", "target")
+    for kw, field in ((dict(sim_form="literal"), "planner.sim_form"), (dict(observers="everyone"), "planner.observers"),
+                      (dict(sim_form="paper", observers="all"), "planner.observers"),
+                      (dict(belief_cap=1.5), "planner.belief_cap")):
+        with pytest.raises(InputError, match=field.replace(".", r"\.")) as e:
+            lj.load_scenario(_toml_with(tmp_path, **kw))
+        assert e.value.field == field and str(e.value.source).endswith("scene.toml")
+
+
+def test_sim_form_and_observers_cli_flags(tmp_path, capsys):
+    from legibot_jax.cli import build_parser, load_with_overrides
+
+    scene = _toml_with(tmp_path)
+    args = build_parser().parse_args(["simulate", str(scene), "--sim-form", "paper", "--out", str(tmp_path / "r.json")])
+    cfg = load_with_overrides(args).config
+    assert (cfg.sim_form, cfg.observers) == ("paper", "target")
+    args = build_parser().parse_args(["plan", str(scene), "--observers", "all", "--out", str(tmp_path / "p.json")])
+    assert load_with_overrides(args).config.observers == "all"
+    for argv, field in (
+            (["simulate", str(scene), "--sim-form", "literal", "--out", str(tmp_path / "r.json")], "planner.sim_form"),
+            (["simulate", str(scene), "--observers", "everyone", "--out", str(tmp_path / "r.json")], "planner.observers"),
+            (["plan", str(scene), "--sim-form", "paper", "--observers", "all", "--out", str(tmp_path / "r.json")],
+             "planner.observers"),
+            (["sweep", str(scene), "--sim-form", "x", "--open-loop", "--out", str(tmp_path / "r.json")], "planner.sim_form"),
+            (["tune", str(scene), "--target-legibility", "0.5", "--observers", "x", "--open-loop", "--out", str(tmp_path / "r.toml")], "planner.observers"),
+            (["demo", "--sim-form", "x", "--out", str(tmp_path / "demo")], "planner.sim_form")):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert field in err and ("--sim-form" in err or "--observers" in err), err
+        assert not any(tmp_path.glob("r.*")) and not (tmp_path / "demo").exists()
+
+
+# ---- the default against the baseline, closed loop, both observer models ----------------------------
+
+#: The first four scenes of seed 2000 (the tuning range) with two tables whose target diner sees the start.
+BEATS_SET = (1, 14, 15, 23)
+
+
+def test_default_beats_the_baseline_closed_loop_on_a_fixed_random_set_under_both_observers():
+    from legibot_jax.sim import simulate
+
+    scenes = []
+    for i in BEATS_SET:
+        scn = random_restaurant(2000, i)
+        assert len(scn.goals) == 2 and target_sees_start(scn)  # the set's rule
+        scenes.append(dataclasses.replace(scn, planner={**scn.planner, "grid_shape": (401, 401)}))  # one compile
+    score = {}
+    for scn in scenes:
+        for planner in ("legible", "baseline"):
+            run = simulate(scn, planner, deadline=float("inf"))
+            assert run.reached and run.collisions == 0, (scn.name, planner)
+            for m in ("dragan", "geodesic"):
+                score[scn.name, planner, m] = legibility_score(scn, run.trajectory, mode="soft", model=m)
+    for m in ("dragan", "geodesic"):
+        leg = np.array([score[s.name, "legible", m] for s in scenes])
+        base = np.array([score[s.name, "baseline", m] for s in scenes])
+        assert np.all(leg >= base - 0.02), (m, leg, base)  # never less legible than the baseline
+        assert leg.mean() > base.mean() + 0.03, (m, leg, base)  # and more legible on the set

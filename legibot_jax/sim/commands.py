@@ -81,8 +81,10 @@ def _cmd_demo(args) -> int:
     from legibot_jax.sim.animate import animate_run, plot_runs
     from legibot_jax.sim.loop import shared_planner, simulate
 
+    from legibot_jax.cli import with_objective_args
+
     out = Path(args.out)
-    scenarios = [load_scenario(s) for s in (args.scenarios or RESTAURANT)]
+    scenarios = [with_objective_args(load_scenario(s), args) for s in (args.scenarios or RESTAURANT)]
     t0 = time.perf_counter()
     rows, all_runs = [], {}
     steps = len(scenarios) * (2 + (0 if args.no_gif else 1))
@@ -111,7 +113,7 @@ def _cmd_demo(args) -> int:
 
 def register(sub) -> None:
     from legibot_jax.argtypes import positive_float
-    from legibot_jax.cli import add_weight_args
+    from legibot_jax.cli import add_objective_args, add_weight_args
 
     p = sub.add_parser("simulate", help="run the closed loop on the simulated base and write run.json")
     p.add_argument("scenario", help="a scenario .toml file or a built-in name")
@@ -131,4 +133,5 @@ def register(sub) -> None:
     p.add_argument("--out", default="legibot-demo", metavar="DIR", help="output folder (default: legibot-demo/)")
     p.add_argument("--scenarios", nargs="*", help="scenarios to run (default: the four restaurant runs)")
     p.add_argument("--no-gif", action="store_true", help="skip the GIFs (faster)")
+    add_objective_args(p)
     p.set_defaults(func=_cmd_demo)
