@@ -29,7 +29,7 @@ import math
 import sys
 import time
 from functools import lru_cache
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -37,7 +37,7 @@ import numpy as np
 
 from legibot_jax.errors import InputError
 from legibot_jax.optimize import baseline_weights, plan_step
-from legibot_jax.registry import TERMS
+from legibot_jax.registry import TERMS, WEIGHTS, spec
 from legibot_jax.scenario import Scenario, load_scenario
 from legibot_jax.types import PlannerConfig, Status, Weights, check_weight
 
@@ -46,6 +46,8 @@ SCHEMA = "legibot-sweep/1"
 #: Default λ ranges of ``legibot sweep`` / ``legibot tune`` (``"start:stop:count"``).
 DEFAULT_LAMBDA_SIM = "0:80:33"
 DEFAULT_LAMBDA_FOV = "0:4:17"
+#: The weights a sweep varies when it is not told (``axes``).
+DEFAULT_AXES = ("lambda_sim", "lambda_fov")
 #: Default number of plans per compiled batch (rounded up to a multiple of the device count).
 DEFAULT_BATCH = 64
 #: Status names by code, for the JSON.
@@ -103,6 +105,32 @@ def parse_range(text, field: str = "lambda", weight: str | None = None) -> np.nd
         for v in (vals.min(), vals.max()):
             check_weight(weight, float(v), field)
     return vals.astype(np.float64)
+
+
+def parse_axes(axes, field: str | None = None) -> tuple[tuple[str, str], tuple[np.ndarray, np.ndarray]]:
+    """The names and grids of a sweep's two axes, from ``{name: grid}``.
+
+    Args:
+        axes: A mapping of exactly two registered weight names (:mod:`legibot_jax.registry`) to grids
+            (anything :func:`parse_range` takes).
+        field: Prefix of the field named in an error (``"--axis"`` gives ``"--axis clearance"``); default:
+            the weight's name alone.
+
+    Returns:
+        ``((name0, name1), (values0, values1))``.
+
+    Raises:
+        InputError: not two distinct registered weights, or a grid that :func:`parse_range` refuses
+            (naming the axis).
+    """
+    if not isinstance(axes, Mapping) or len(axes) != 2:
+        raise InputError(field or "axes", "{name: grid} of exactly two registered weights",
+                         list(axes) if isinstance(axes, Mapping) else axes)
+    names = tuple(axes)
+    for n in names:
+        spec(n, f"{field} {n}" if field else f"axes.{n}")
+    grids = tuple(parse_range(axes[n], f"{field} {n}" if field else n, weight=n) for n in names)
+    return names, grids
 
 
 def _as_scenarios(scenarios) -> list[Scenario]:
@@ -336,12 +364,14 @@ def pareto_front(legibility, overhead) -> np.ndarray:
 
 @dataclasses.dataclass
 class SweepResult:
-    """A scored λ grid over one or more scenarios. Arrays are indexed ``[scenario, i_sim, j_fov]``.
+    """A scored grid over two weights (by default λ_sim × λ_fov) and one or more scenarios.
+
+    Arrays are indexed ``[scenario, i, j]``: ``i`` over the first axis, ``j`` over the second.
 
     Attributes:
         scenarios: The scenarios, in order.
-        lambda_sim: ``(Ns,)`` λ_sim values.
-        lambda_fov: ``(Nf,)`` λ_fov values.
+        lambda_sim: ``(Ns,)`` the first axis' values (λ_sim unless ``axes`` names other weights).
+        lambda_fov: ``(Nf,)`` the second axis' values (λ_fov unless ``axes`` names other weights).
         config: The planner config used for every plan.
         beta: Observer rationality used for L, 1/m.
         paths: ``(S, Ns, Nf, w+1, 2)`` legible plan paths.
@@ -365,6 +395,8 @@ class SweepResult:
             ``status`` is NONFINITE_FALLBACK where a plan was not followed; ``costs`` is empty).
         arrived, collisions, time, min_clearance, n_rows: Closed loop: ``(S, Ns, Nf)`` per run: arrival,
             control ticks in collision, duration s, smallest clearance m, trajectory rows. None open-loop.
+        axes: The two swept weights' names, in axis order (default ``("lambda_sim", "lambda_fov")``); any
+            registered weights (:mod:`legibot_jax.registry`).
     """
 
     scenarios: list
@@ -391,10 +423,16 @@ class SweepResult:
     time: np.ndarray | None = None
     min_clearance: np.ndarray | None = None
     n_rows: np.ndarray | None = None
+    axes: tuple[str, str] = DEFAULT_AXES
 
     @property
     def names(self) -> list[str]:
         return [s.name for s in self.scenarios]
+
+    @property
+    def axis_values(self) -> dict[str, np.ndarray]:
+        """Swept weight name → its ``(N,)`` values, in axis order."""
+        return dict(zip(self.axes, (self.lambda_sim, self.lambda_fov)))
 
     def score(self, mode: str = "hard") -> np.ndarray:
         """``(S, Ns, Nf)`` legibility in ``mode`` ("hard" or "soft")."""
@@ -405,8 +443,8 @@ class SweepResult:
     def point(self, s: int, i: int, j: int) -> dict:
         """Everything about one grid point as plain data."""
         return {
-            "scenario": self.scenarios[s].name, "lambda_sim": float(self.lambda_sim[i]),
-            "lambda_fov": float(self.lambda_fov[j]), "legibility": float(self.legibility[s, i, j]),
+            "scenario": self.scenarios[s].name, self.axes[0]: float(self.lambda_sim[i]),
+            self.axes[1]: float(self.lambda_fov[j]), "legibility": float(self.legibility[s, i, j]),
             "legibility_soft": float(self.legibility_soft[s, i, j]), "path_length": float(self.path_length[s, i, j]),
             "progress": float(self.progress[s, i, j]), "overhead": _num(self.overhead[s, i, j]),
             "length_overhead": _num(self.length_overhead[s, i, j]), "reversals": int(self.reversals[s, i, j]),
@@ -455,8 +493,8 @@ class SweepResult:
         return {
             "schema": SCHEMA,
             "loop": "closed" if self.closed_loop else "open",
-            "lambda_sim": self.lambda_sim.tolist(),
-            "lambda_fov": self.lambda_fov.tolist(),
+            "axes": list(self.axes),
+            **{name: values.tolist() for name, values in self.axis_values.items()},
             "beta": self.beta,
             "horizon": self.config.horizon,
             "dt": self.config.dt,
@@ -511,8 +549,12 @@ def _nanmean0(a):
 def sweep(scenarios, lambda_sim=DEFAULT_LAMBDA_SIM, lambda_fov=DEFAULT_LAMBDA_FOV, *,
           config: PlannerConfig | None = None, weights: Weights | Sequence[Weights] | None = None,
           beta: float = 1.0, batch_size: int = DEFAULT_BATCH, devices=None, progress: bool = False,
-          open_loop: bool = False, rollout_config=None, steps: int | None = None) -> SweepResult:
+          open_loop: bool = False, rollout_config=None, steps: int | None = None,
+          axes: dict | None = None) -> SweepResult:
     """Run and score every ``(scenario, λ_sim, λ_fov)`` of a grid, vmapped (and sharded) in batches.
+
+    ``axes`` sweeps any two registered weights instead, e.g. ``axes={"lambda_sim": "0:80:33",
+    "clearance": "0.2:0.6:5"}``; every other weight is the scenario's (or ``weights``').
 
     By default each grid point is a **closed-loop run** (:func:`legibot_jax.rollout.rollout`: the
     receding-horizon loop of ``legibot simulate`` with deadlines off, replanning at 5 Hz until arrival or
@@ -536,16 +578,18 @@ def sweep(scenarios, lambda_sim=DEFAULT_LAMBDA_SIM, lambda_fov=DEFAULT_LAMBDA_FO
             loop's settings with ``config``); its ``planner`` replaces ``config``.
         steps: Closed loop: control-tick bound (default: every scenario's timeout,
             :func:`legibot_jax.rollout.default_steps`).
+        axes: ``{name: grid}`` of exactly two registered weights (grids as for ``lambda_sim``); replaces
+            ``lambda_sim`` and ``lambda_fov``. The result's ``lambda_sim``/``lambda_fov`` then hold the
+            first/second axis' values, and ``result.axes`` their names.
 
     Raises:
-        InputError: bad ranges, scenarios that cannot share a config, a scene over capacity,
+        InputError: bad ranges or axes, scenarios that cannot share a config, a scene over capacity,
             or a scenario without observers (the legibility score needs O*).
     """
     from legibot_jax.evaluation._inputs import positive
 
     scns = _as_scenarios(scenarios)
-    ls = parse_range(lambda_sim, "lambda_sim", weight="lambda_sim")
-    lf = parse_range(lambda_fov, "lambda_fov", weight="lambda_fov")
+    names, (ls, lf) = parse_axes(axes if axes is not None else {"lambda_sim": lambda_sim, "lambda_fov": lambda_fov})
     beta = positive(beta, "beta", allow_zero=True)
     cfg = config or common_config(scns)
     if weights is None:
@@ -576,7 +620,7 @@ def sweep(scenarios, lambda_sim=DEFAULT_LAMBDA_SIM, lambda_fov=DEFAULT_LAMBDA_FO
         for a in ls:
             for b in lf:
                 items_s.append(scenes[k])
-                items_w.append(base_w[k]._replace(lambda_sim=f32(a), lambda_fov=f32(b)))
+                items_w.append(base_w[k]._replace(**{names[0]: f32(a), names[1]: f32(b)}))
     for k in range(len(scns)):  # baselines
         items_s.append(scenes[k])
         items_w.append(baseline_weights(base_w[k]))
@@ -587,7 +631,7 @@ def sweep(scenarios, lambda_sim=DEFAULT_LAMBDA_SIM, lambda_fov=DEFAULT_LAMBDA_FO
         out, timing = run_batches(cfg, items_s, items_w, batch_size=batch_size, devices=devices, progress=progress,
                                   label="closed-loop sweep", make_fn=lambda shard: rollout_fn(rcfg, steps, True, shard))
         timing = {**timing, "rollouts_per_s": timing.pop("plans_per_s"), "steps": steps}
-        return _closed_loop_result(scns, ls, lf, cfg, beta, out, timing, grid, ng)
+        return dataclasses.replace(_closed_loop_result(scns, ls, lf, cfg, beta, out, timing, grid, ng), axes=names)
     out, timing = run_batches(cfg, items_s, items_w, batch_size=batch_size, devices=devices, progress=progress)
     paths = grid(out["path"])
     base_paths = out["path"][ng:]
@@ -617,7 +661,7 @@ def sweep(scenarios, lambda_sim=DEFAULT_LAMBDA_SIM, lambda_fov=DEFAULT_LAMBDA_FO
         costs={k: grid(v).astype(np.float64) for k, v in out["costs"].items()},
         legibility=L, legibility_soft=Ls, path_length=length, progress=prog, length_overhead=length_oh,
         overhead=overhead, reversals=rev,
-        baseline=baseline, timing=timing)
+        baseline=baseline, timing=timing, axes=names)
 
 
 def score_trajectory(scenario: Scenario, traj, *, beta: float = 1.0, margin: float = 0.1) -> dict:
@@ -806,6 +850,9 @@ def tune(scenarios, target_legibility: float, lambda_sim=DEFAULT_LAMBDA_SIM, lam
         raise InputError("target_legibility", "a number in [0, 1]", target_legibility)
     if mode not in ("hard", "soft"):
         raise InputError("mode", '"hard" or "soft"', mode)
+    if "axes" in sweep_kw or (coarse is not None and tuple(coarse.axes) != DEFAULT_AXES):
+        raise InputError("axes", "λ_sim × λ_fov (tune chooses λ; sweep other weights with sweep(axes=...))",
+                         list(sweep_kw.get("axes") or coarse.axes))
     target = float(target_legibility)
     res = coarse if coarse is not None else sweep(scenarios, lambda_sim, lambda_fov, **sweep_kw)
     sweeps = [res]
@@ -912,6 +959,12 @@ def _gradient_ascent(res: SweepResult, i: int, j: int, mu: float, n_steps: int, 
 
 # ---- figure ------------------------------------------------------------------------------------
 
+def _axis_label(name: str) -> str:
+    """``lambda_sim`` → ``λ_sim``; another weight → its name and unit (``clearance [m]``)."""
+    unit = WEIGHTS[name].unit if name in WEIGHTS else "–"
+    return name.replace("lambda_", "λ_") + ("" if unit == "–" else f" [{unit}]")
+
+
 def plot_sweep(result: SweepResult, path_out, *, mode: str = "hard") -> None:
     """Heatmaps of L and of the detour overhead per scenario, and the Pareto front (written atomically)."""
     from matplotlib.figure import Figure  # no pyplot: the caller's backend is left alone
@@ -929,8 +982,8 @@ def plot_sweep(result: SweepResult, path_out, *, mode: str = "hard") -> None:
                                             (None, None))):
             im = ax.imshow(data, origin="lower", aspect="auto", extent=ext, cmap=cmap, interpolation="nearest",
                            vmin=lim[0], vmax=lim[1])
-            ax.set_xlabel("λ_fov")
-            ax.set_ylabel("λ_sim")
+            ax.set_xlabel(_axis_label(result.axes[1]))
+            ax.set_ylabel(_axis_label(result.axes[0]))
             ax.set_title(f"{scn.name}: {title}", fontsize=9)
             fig.colorbar(im, ax=ax)
         ax = axes[k, 2]

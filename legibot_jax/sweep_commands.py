@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from legibot_jax.argtypes import assignment
 from legibot_jax.errors import InputError
 
 
@@ -31,6 +32,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="λ_sim grid, inclusive (default 0:80:33); also a comma list or one number")
     p.add_argument("--lambda-fov", default=None, metavar="START:STOP:N",
                    help="λ_fov grid, inclusive (default 0:4:17); also a comma list or one number")
+    p.add_argument("--axis", action="append", type=assignment, metavar="NAME=START:STOP:N",
+                   help="sweep any two registered weights instead of λ_sim × λ_fov: give --axis twice (e.g. "
+                        "--axis lambda_sim=0:80:33 --axis clearance=0.2:0.6:5; `legibot sweep` only)")
     p.add_argument("--horizon", default=None, metavar="W", help="waypoints w of every plan (default: the scenarios')")
     p.add_argument("--iters", default=None, metavar="N",
                    help="optimiser iterations, expected and legible paths alike (default: the scenarios')")
@@ -47,9 +51,6 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="score one open-loop plan (the first w-step horizon) per grid point instead of a closed-loop "
                         "run to the goal (faster; the old score)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    from legibot_jax.cli import add_objective_args
-
-    add_objective_args(p)
 
 
 def _positive_int(text, field: str) -> int | None:
@@ -88,8 +89,12 @@ def _sweep_inputs(args) -> dict:
     from legibot_jax.sweep import DEFAULT_BATCH, DEFAULT_LAMBDA_FOV, DEFAULT_LAMBDA_SIM, common_config, parse_range
     from legibot_jax.scenario import load_scenario
 
-    ls = parse_range(args.lambda_sim or DEFAULT_LAMBDA_SIM, "--lambda-sim", weight="lambda_sim")
-    lf = parse_range(args.lambda_fov or DEFAULT_LAMBDA_FOV, "--lambda-fov", weight="lambda_fov")
+    axes = _axes(args)
+    if axes is None:
+        ls = parse_range(args.lambda_sim or DEFAULT_LAMBDA_SIM, "--lambda-sim", weight="lambda_sim")
+        lf = parse_range(args.lambda_fov or DEFAULT_LAMBDA_FOV, "--lambda-fov", weight="lambda_fov")
+    else:
+        ls, lf = axes.values()
     beta = _float_arg(args.beta, "--beta")
     if beta < 0:
         raise InputError("--beta", "a number ≥ 0", args.beta)
@@ -99,9 +104,7 @@ def _sweep_inputs(args) -> dict:
     iters = _positive_int(args.iters, "--iters")
     batch = _positive_int(args.batch_size, "--batch-size") or DEFAULT_BATCH
     devices = _positive_int(args.devices, "--devices")
-    from legibot_jax.cli import with_objective_args
-
-    scns = [with_objective_args(load_scenario(s), args) for s in args.scenarios]
+    scns = [load_scenario(s) for s in args.scenarios]
     cfg = common_config(scns)
     if horizon is not None:
         cfg = cfg.replace(horizon=horizon)
@@ -123,7 +126,30 @@ def _sweep_inputs(args) -> dict:
         for s in scns:
             rollout_scene(s, rcfg)  # people, schedules and limits checked before compiling
     return dict(scenarios=scns, lambda_sim=ls, lambda_fov=lf, config=cfg, beta=beta, batch_size=batch,
-                devices=devices, progress=not args.quiet, open_loop=args.open_loop)
+                devices=devices, progress=not args.quiet, open_loop=args.open_loop,
+                **({} if axes is None else {"axes": axes}))
+
+
+def _axes(args) -> dict | None:
+    """``--axis NAME=GRID`` given twice as ``{name: values}`` (None without ``--axis``), checked.
+
+    Raises:
+        InputError: naming ``--axis`` (or ``--axis NAME``): not exactly two different registered weights,
+            a bad grid, or ``--axis`` with ``--lambda-sim``/``--lambda-fov``.
+    """
+    from legibot_jax.sweep import parse_axes
+
+    given = getattr(args, "axis", None)
+    if not given:
+        return None
+    if args.lambda_sim is not None or args.lambda_fov is not None:
+        raise InputError("--axis", "either two --axis or --lambda-sim/--lambda-fov, not both",
+                         [f"{n}={t}" for n, t in given])
+    names = [n for n, _ in given]
+    if len(names) != 2 or len(set(names)) != 2:
+        raise InputError("--axis", "exactly two --axis NAME=GRID with different weights", names)
+    names, grids = parse_axes(dict(given), "--axis")
+    return dict(zip(names, grids))
 
 
 def _check_out(path: str, field: str, suffixes: tuple[str, ...]) -> None:
@@ -148,7 +174,8 @@ def _cmd_sweep(args) -> int:
     what = "closed-loop runs" if res.closed_loop else "plans"
     r = t["rollouts_per_s"] if res.closed_loop else t["plans_per_s"]
     rate = "one batch, no warm rate" if r is None else f"{r:,.1f} {what}/s"
-    print(f"{S} scenario(s) × {Ns} λ_sim × {Nf} λ_fov = {S * Ns * Nf} {what} (+{S} baseline) in {t['batches']} "
+    a0, a1 = (n.replace("lambda_", "λ_") for n in res.axes)
+    print(f"{S} scenario(s) × {Ns} {a0} × {Nf} {a1} = {S * Ns * Nf} {what} (+{S} baseline) in {t['batches']} "
           f"batches of {t['batch_size']} on {t['devices']} {t['platform']} device(s): "
           f"{rate} after a first batch of {t['first_batch_s']:.1f} s")
     L = res.score(args.mode)
@@ -160,7 +187,7 @@ def _cmd_sweep(args) -> int:
                      f"{int((res.collisions[k] > 0).sum())} collided")
         print(f"  {name}: L ({args.mode}) {L[k].min():.2f}..{L[k].max():.2f} (baseline "
               f"{res.baseline[k]['legibility' if args.mode == 'hard' else 'legibility_soft']:.2f}); "
-              f"best at λ_sim={res.lambda_sim[i]:g}, λ_fov={res.lambda_fov[j]:g}{extra}")
+              f"best at {a0}={res.lambda_sim[i]:g}, {a1}={res.lambda_fov[j]:g}{extra}")
     print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return 0
 
@@ -169,6 +196,9 @@ def _cmd_tune(args) -> int:
     from legibot_jax.outputs import atomic_path, write_json
     from legibot_jax.sweep import tune
 
+    if getattr(args, "axis", None):
+        raise InputError("--axis", "no --axis with `legibot tune` (it chooses λ_sim and λ_fov; use --lambda-sim "
+                         "and --lambda-fov)", [f"{n}={t}" for n, t in args.axis])
     target = _float_arg(args.target_legibility, "--target-legibility")
     if not 0.0 <= target <= 1.0:
         raise InputError("--target-legibility", "a number in [0, 1]", args.target_legibility)

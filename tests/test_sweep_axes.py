@@ -1,0 +1,117 @@
+"""Sweeps over any two registered weights (issue 13, item 2): ``sweep(axes=...)`` and ``legibot sweep --axis``.
+
+Open loop and a short horizon keep it fast; a grid point must equal one planner call with the same weights.
+"""
+
+from __future__ import annotations
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import legibot_jax as lj
+from legibot_jax.cli import main
+from legibot_jax.errors import InputError
+from legibot_jax.sweep import DEFAULT_AXES, common_config, parse_axes, sweep, tune
+
+NAME = "head-turn"
+AXES = {"lambda_sim": [0.0, 20.0], "preferred_speed": [0.3, 0.5]}
+SMALL = ["--horizon", "8", "--iters", "30", "--batch-size", "8", "--cpu-devices", "1", "--open-loop"]
+
+
+@pytest.fixture(autouse=True)
+def no_persistent_cache(monkeypatch):
+    monkeypatch.setenv("LEGIBOT_JAX_CACHE", "off")
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return common_config([lj.load_scenario(NAME)]).replace(horizon=8, task_iters=30, legible_iters=30)
+
+
+@pytest.fixture(scope="module")
+def res(cfg):
+    return sweep([NAME], config=cfg, batch_size=8, open_loop=True, axes=AXES)
+
+
+def test_axes_name_the_result_and_the_json(res):
+    assert res.axes == ("lambda_sim", "preferred_speed")
+    assert res.legibility.shape == (1, 2, 2)
+    np.testing.assert_allclose(res.lambda_sim, AXES["lambda_sim"])
+    np.testing.assert_allclose(res.lambda_fov, AXES["preferred_speed"])
+    d = json.loads(json.dumps(res.to_dict()))
+    assert d["axes"] == ["lambda_sim", "preferred_speed"] and d["preferred_speed"] == [0.3, 0.5]
+    assert "lambda_fov" not in d
+    p = res.point(0, 1, 1)
+    assert p["lambda_sim"] == 20.0 and p["preferred_speed"] == 0.5 and "lambda_fov" not in p
+
+
+@pytest.mark.parametrize("i,j", [(1, 1), (0, 1), (1, 0)])
+def test_a_grid_point_equals_one_planner_call_with_those_weights(res, cfg, i, j):
+    scn = lj.load_scenario(NAME)
+    w = scn.weights._replace(lambda_sim=jnp.float32(AXES["lambda_sim"][i]),
+                             preferred_speed=jnp.float32(AXES["preferred_speed"][j]))
+    plan = lj.plan_to_numpy(lj.LegibilityPlanner(cfg).plan(scn.build_scene(cfg), w))
+    np.testing.assert_allclose(res.paths[0, i, j], plan.path, atol=1e-4)
+    np.testing.assert_allclose(res.costs["total"][0, i, j], float(plan.costs["total"]), rtol=1e-4, atol=1e-4)
+
+
+def test_the_second_axis_changes_the_plans(res):
+    length = res.path_length[0]
+    assert np.all(length[:, 1] > length[:, 0] + 0.02), length  # a faster cruise speed, a longer plan
+
+
+def test_default_axes_keep_the_lambda_json():
+    assert DEFAULT_AXES == ("lambda_sim", "lambda_fov")
+    names, grids = parse_axes({"lambda_sim": "0:80:33", "lambda_fov": "0:4:17"})
+    assert names == DEFAULT_AXES and [len(g) for g in grids] == [33, 17]
+
+
+@pytest.mark.parametrize("axes, field", [
+    ({"lambda_sim": [0.0]}, "axes"),
+    ({"lambda_sim": [0.0], "clearence": [0.2]}, "axes.clearence"),
+    ({"lambda_sim": [0.0], "clearance": [0.2, 3.0]}, "clearance"),
+    ({"lambda_sim": [0.0], "clearance": "0.2:0.1:3"}, "clearance"),
+])
+def test_bad_axes_name_the_field(cfg, axes, field):
+    with pytest.raises(InputError) as e:
+        sweep([NAME], config=cfg, open_loop=True, axes=axes)
+    assert e.value.field == field
+
+
+def test_tune_refuses_other_axes(res):
+    with pytest.raises(InputError) as e:
+        tune([NAME], 0.5, coarse=res)
+    assert e.value.field == "axes"
+
+
+def test_cli_axis_sweeps_any_weight(tmp_path, capsys):
+    out = tmp_path / "s.json"
+    assert main(["sweep", NAME, "--axis", "lambda_sim=0:20:2", "--axis", "clearance=0.2:0.5:2", *SMALL,
+                 "--out", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["axes"] == ["lambda_sim", "clearance"] and d["lambda_sim"] == [0.0, 20.0] and d["clearance"] == [0.2, 0.5]
+    assert "1 scenario(s) × 2 λ_sim × 2 clearance = 4 plans" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("bad", [
+    ["--axis", "lambda_sim=0:20:2"],
+    ["--axis", "lambda_sim=0:20:2", "--axis", "lambda_sim=0:1:2"],
+    ["--axis", "lambda_sim=0:20:2", "--axis", "clearence=0.2:0.5:2"],
+    ["--axis", "lambda_sim=0:20:2", "--axis", "clearance=0.2:5:2"],
+    ["--axis", "lambda_sim=0:20:2", "--axis", "clearance=0.2:0.5:2", "--lambda-fov", "0:1:2"],
+])
+def test_cli_bad_axis_exits_2_and_writes_nothing(tmp_path, capsys, bad):
+    out = tmp_path / "s.json"
+    assert main(["sweep", NAME, *SMALL, *bad, "--out", str(out)]) == 2
+    assert "--axis" in capsys.readouterr().err and not out.exists()
+
+
+def test_cli_malformed_axis_and_tune_axis_exit_2(tmp_path):
+    with pytest.raises(SystemExit) as e:
+        main(["sweep", NAME, *SMALL, "--axis", "clearance", "--out", str(tmp_path / "s.json")])
+    assert e.value.code == 2
+    assert main(["tune", NAME, *SMALL, "--target-legibility", "0.5", "--axis", "lambda_sim=0:1:2", "--axis",
+                 "clearance=0.2:0.5:2"]) == 2
