@@ -51,6 +51,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="score one open-loop plan (the first w-step horizon) per grid point instead of a closed-loop "
                         "run to the goal (faster; the old score)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    from legibot_jax.cli import add_objective_args
+
+    add_objective_args(p)
 
 
 def _positive_int(text, field: str) -> int | None:
@@ -104,7 +107,9 @@ def _sweep_inputs(args) -> dict:
     iters = _positive_int(args.iters, "--iters")
     batch = _positive_int(args.batch_size, "--batch-size") or DEFAULT_BATCH
     devices = _positive_int(args.devices, "--devices")
-    scns = [load_scenario(s) for s in args.scenarios]
+    from legibot_jax.cli import with_objective_args
+
+    scns = [with_objective_args(load_scenario(s), args) for s in args.scenarios]
     cfg = common_config(scns)
     if horizon is not None:
         cfg = cfg.replace(horizon=horizon)
