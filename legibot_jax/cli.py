@@ -275,14 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch", type=positive_int, default=256)
     p.set_defaults(func=_cmd_fuzz)
 
-    for mod in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(mod)
-        except ModuleNotFoundError as e:
-            if e.name and e.name.startswith("legibot_jax"):
-                continue  # that part of the package is not installed in this build
-            raise
-        module.register(sub)
+    for mod in COMMAND_MODULES:  # every one is part of the package: a failed import is an error, not a missing command
+        importlib.import_module(mod).register(sub)
     return parser
 
 

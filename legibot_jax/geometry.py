@@ -6,8 +6,11 @@ including at zero-length vectors, coincident points and degenerate segments.
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 #: Smoothing length of :func:`safe_norm`, m. Small enough to be invisible in reports.
 NORM_EPS = 1e-3
@@ -56,9 +59,43 @@ def signed_angle(a: jax.Array, b: jax.Array) -> jax.Array:
     return safe_atan2(cross2(a, b), dot2(a, b))
 
 
-def wrap_angle(a: jax.Array) -> jax.Array:
-    """Wrap to (−π, π]."""
-    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
+def wrap_angle(a):
+    """Wrap angles to (−π, π], as π − ((π − a) mod 2π): the package's one angle wrap.
+
+    Exact on angles already in range (no trigonometric round trip) and differentiable (slope 1) away
+    from the cut at −π.
+
+    Args:
+        a: Radians: a JAX array or tracer (the result is a JAX array), or a number or numpy array (the
+            result is numpy float64: a ``np.float64`` scalar for a number, which is a ``float``).
+
+    Returns:
+        The same shape, in (−π, π].
+    """
+    if isinstance(a, jax.Array):
+        return jnp.pi - jnp.mod(jnp.pi - a, 2 * jnp.pi)
+    return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), 2 * np.pi)
+
+
+def se2_compose(T_a_b: tuple[float, float, float], T_b_c: tuple[float, float, float]) -> tuple[float, float, float]:
+    """SE(2) composition ``T_a_c = T_a_b ∘ T_b_c`` of ``(x, y, yaw)`` poses (host floats): the package's one.
+
+    Args:
+        T_a_b: Pose of frame b in frame a (m, m, rad).
+        T_b_c: Pose of frame c in frame b.
+
+    Returns:
+        Pose of frame c in frame a, yaw wrapped by :func:`wrap_angle`.
+    """
+    c, s = math.cos(T_a_b[2]), math.sin(T_a_b[2])
+    return (T_a_b[0] + c * T_b_c[0] - s * T_b_c[1], T_a_b[1] + s * T_b_c[0] + c * T_b_c[1],
+            float(wrap_angle(T_a_b[2] + T_b_c[2])))
+
+
+def se2_invert(T_a_b: tuple[float, float, float]) -> tuple[float, float, float]:
+    """SE(2) inverse ``T_b_a`` of an ``(x, y, yaw)`` pose (host floats)."""
+    c, s = math.cos(T_a_b[2]), math.sin(T_a_b[2])
+    return -(c * T_a_b[0] + s * T_a_b[1]), -(-s * T_a_b[0] + c * T_a_b[1]), -T_a_b[2]
 
 
 def circle_distance(p: jax.Array, circles: jax.Array) -> jax.Array:

@@ -80,8 +80,3 @@ def prior_vector(prior: Any, n_goals: int) -> np.ndarray:
         raise InputError("prior", f"{n_goals} non-negative finite numbers, not all 0 (one per goal)",
                          np.asarray(prior).tolist())
     return p / p.sum()
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Wrap angles to (-π, π]."""
-    return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), 2 * np.pi)

@@ -217,7 +217,7 @@ def gated_ceilings(scenario, reference_length: float, *, models=("dragan",), pat
         InputError: a bad reference length, budget, sample count, ``points`` or model.
     """
     from legibot_jax.evaluation.observer import check_model, cost_to_go, observer_headings
-    from legibot_jax.evaluation._inputs import wrap_angle
+    from legibot_jax.geometry import wrap_angle
 
     for m in models:
         check_model(m)

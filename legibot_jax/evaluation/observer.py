@@ -33,7 +33,8 @@ from scipy import ndimage, sparse
 from scipy.sparse import csgraph
 
 from legibot_jax.errors import InputError
-from legibot_jax.evaluation._inputs import as_trajectory, positive, prior_vector, wrap_angle
+from legibot_jax.evaluation._inputs import as_trajectory, positive, prior_vector
+from legibot_jax.geometry import wrap_angle
 
 
 def observer_index(scenario, observer=None) -> int:

@@ -25,6 +25,7 @@ import numpy as np
 
 from legibot_jax.argtypes import finite_float, positive_float
 from legibot_jax.errors import InputError
+from legibot_jax.geometry import wrap_angle
 from legibot_jax.perception import keypoints as K
 from legibot_jax.perception.camera import HeadCamera, HeadCameraMount, PinholeCamera, pepper_head_camera
 from legibot_jax.perception.keypoints import PoseDetections
@@ -241,10 +242,6 @@ def _vec(v, nd: int = 4):
     return None if not np.all(np.isfinite(v)) else [round(float(a), nd) for a in v]
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 def people_records(res: FrameResult, threshold: float = 0.3) -> list[dict]:
     """The JSON record of each person (see the README's ``legibot perceive`` schema)."""
     m, det = res.measurement, res.detections
@@ -259,7 +256,7 @@ def people_records(res: FrameResult, threshold: float = 0.3) -> list[dict]:
         facing = None
         if math.isfinite(h) and np.all(np.isfinite(head_xy)):
             to_cam = math.atan2(cam_xy[1] - head_xy[1], cam_xy[0] - head_xy[0])
-            facing = _num(math.degrees(abs(_wrap(h - to_cam))), 1)
+            facing = _num(math.degrees(abs(wrap_angle(h - to_cam))), 1)
         out.append({
             "xy": _vec(xy, 3),
             "distance_m": _num(np.hypot(*rel), 3),

@@ -28,6 +28,7 @@ import functools
 
 import numpy as np
 
+from legibot_jax.geometry import wrap_angle
 from legibot_jax.perception import keypoints as K
 
 #: Face keypoint offsets from the head centre in the head frame (forward, left), m.
@@ -50,10 +51,6 @@ FACE_NORMALS = np.array([
 ])
 #: A face keypoint is modelled visible when ``normal · (direction to camera) > threshold``.
 FACE_VISIBLE_COS = np.array([-0.3, -0.4, -0.4, -0.6, -0.6])
-
-
-def _wrap(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 def masked_median(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -123,7 +120,7 @@ def fit_face_heading(bearing: np.ndarray, face_valid: np.ndarray, face_range: np
     nvalid = valid.sum(1)
     first = np.argmax(valid, axis=1)
     beta_ref = bearing[np.arange(n), first]
-    x = np.where(valid, _wrap(bearing - beta_ref[:, None]), 0.0)  # (N, 5) bearing relative to ref
+    x = np.where(valid, wrap_angle(bearing - beta_ref[:, None]), 0.0)  # (N, 5) bearing relative to ref
     alphas, dep, lat, pen_vis, pen_miss = _face_model(grid)
     cost = vis_weight * (valid.astype(float) @ pen_vis.T) + miss_weight * ((~valid).astype(float) @ pen_miss.T)
     # Range of the head centre: the depth sampled at a face keypoint is the round head's front
@@ -154,7 +151,7 @@ def fit_face_heading(bearing: np.ndarray, face_valid: np.ndarray, face_range: np
     step = 2 * np.pi / grid
     alpha = alphas[best] + np.clip(frac, -0.5, 0.5) * step
     centre = beta_ref + mean[rows, best]
-    heading = _wrap(centre + np.pi + alpha)
+    heading = wrap_angle(centre + np.pi + alpha)
     heading = np.where(nvalid >= 2, heading, np.nan)
     return heading, centre, rho[:, 0], c0
 

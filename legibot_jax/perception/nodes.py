@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from legibot_jax.geometry import wrap_angle
 from legibot_jax.perception.camera import HeadCamera, pepper_head_camera
 from legibot_jax.perception.keypoints import PoseDetections
 from legibot_jax.perception.occupancy import LogOddsGrid, distance_grid
@@ -266,7 +267,7 @@ class SyntheticPerception:
             return self.pan, self.tilt
         d = pt - np.asarray(robot_xy, float)
         lim = self.camera.mount.pan_limits
-        pan = float(np.clip((math.atan2(d[1], d[0]) - robot_yaw + math.pi) % (2 * math.pi) - math.pi, *lim))
+        pan = float(np.clip(wrap_angle(math.atan2(d[1], d[0]) - robot_yaw), *lim))
         cam_z = float(self.camera.mount.pivot[2] + self.camera.mount.offset[2])
         tilt = float(np.clip(math.atan2(cam_z - 0.9, max(np.linalg.norm(d), 0.5)), *self.camera.mount.tilt_limits))
         return pan, tilt

@@ -37,6 +37,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from legibot_jax.errors import InputError
+from legibot_jax.geometry import wrap_angle
 from legibot_jax.stack.messages import Humans
 
 _INF = 1e9
@@ -304,13 +305,13 @@ class Tracker:
         known = np.isfinite(old)
         pv = self.heading_var[ti]
         gain = np.where(known, pv / (pv + r), 1.0)
-        innov = np.where(known, (np.nan_to_num(z) - np.nan_to_num(old) + np.pi) % (2 * np.pi) - np.pi, 0.0)
+        innov = np.where(known, wrap_angle(np.nan_to_num(z) - np.nan_to_num(old)), 0.0)
         # Outlier gate (a mirrored head-pose fit): a big jump waits until the track's own heading
         # uncertainty has grown (a real head turn gets through within a few frames).
         gate = np.maximum(3.0 * np.sqrt(pv + r), self.params.heading_gate)
         have &= ~known | (np.abs(innov) <= gate)
         new = np.where(known, np.nan_to_num(old) + gain * innov, z)
-        new = (new + np.pi) % (2 * np.pi) - np.pi
+        new = wrap_angle(new)
         self.heading[ti] = np.where(have, new, old)
         self.heading_var[ti] = np.where(have, np.where(known, (1 - gain) * pv, r), pv)
         off_new = hxy[dj] - self.x[ti, :2]

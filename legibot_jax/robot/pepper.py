@@ -58,6 +58,7 @@ from urllib.parse import urlsplit
 import numpy as np
 
 from legibot_jax.errors import InputError
+from legibot_jax.geometry import se2_compose
 from legibot_jax.robot.limits import PEPPER_BOUNDS, RobotLimits
 from legibot_jax.stack.messages import CmdVel, Odom
 
@@ -857,10 +858,8 @@ class PepperDrive:
                     raise PepperConnectionError(self.url, "no odometry yet and the link is down") from None
                 return self._last_odom
             stamp = self.clock()
-            mx, my, myaw = self._map_from_odom
-            c, s = math.cos(myaw), math.sin(myaw)
-            xy = np.array([mx + c * x - s * y, my + s * x + c * y])
-            yaw = math.atan2(math.sin(th + myaw), math.cos(th + myaw))
+            px, py, yaw = se2_compose(self._map_from_odom, (x, y, th))
+            xy = np.array([px, py])
             cy, sy = math.cos(yaw), math.sin(yaw)
             vel = np.array([cy * vx - sy * vy, sy * vx + cy * vy])
             self._last_odom = Odom(stamp, xy, yaw, vel, float(wz))

@@ -49,6 +49,7 @@ import threading
 import time
 from typing import Any
 
+from legibot_jax.geometry import wrap_angle
 from legibot_jax.robot.base import SimulatedBase
 from legibot_jax.robot.limits import PEPPER_BOUNDS, RobotLimits
 from legibot_jax.stack.messages import CmdVel
@@ -95,10 +96,6 @@ class MoveState(enum.Enum):
     VELOCITY = "velocity"
     MOVE_TO = "move_to"
     STOPPING = "stopping"
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 def _move_args(method: str, args: tuple) -> tuple[float, float, float, Any]:
@@ -505,7 +502,7 @@ class PepperSim:
                 b = self.base
                 c, s = math.cos(b.yaw), math.sin(b.yaw)
                 goal = (float(b.xy[0] + c * rel[0] - s * rel[1]), float(b.xy[1] + s * rel[0] + c * rel[1]),
-                        _wrap(b.yaw + rel[2]))
+                        float(wrap_angle(b.yaw + rel[2])))
         if not awake:
             log.warning("ALMotion.moveTo ignored: the robot is not awake (call wakeUp)")
             promise.setValue(False)
@@ -518,7 +515,7 @@ class PepperSim:
         gx, gy, gyaw = self._goal
         rx, ry = gx - float(b.xy[0]), gy - float(b.xy[1])
         dist = math.hypot(rx, ry)
-        eyaw = _wrap(gyaw - b.yaw)
+        eyaw = float(wrap_angle(gyaw - b.yaw))
         if dist < MOVE_TO_TOLERANCE[0] and abs(eyaw) < MOVE_TO_TOLERANCE[1]:
             return None if all(abs(c) < 1e-9 for c in b.cmd) else (0.0, 0.0, 0.0)
         speed = min(lim.max_speed, math.sqrt(2.0 * lim.max_accel * dist), dist / dt)

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from legibot_jax.geometry import se2_compose as compose, se2_invert as invert
 from legibot_jax.stack import messages as m
 
 #: Bus topic → ROS 2 message type written for it.
@@ -91,19 +92,6 @@ def quat_to_yaw(x: float, y: float, z: float, w: float) -> float:
     if x == y == z == w == 0.0:
         return 0.0
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def compose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
-    """SE(2) composition a ∘ b of (x, y, yaw) poses."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    yaw = a[2] + b[2]
-    return a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], math.atan2(math.sin(yaw), math.cos(yaw))
-
-
-def invert(a: tuple[float, float, float]) -> tuple[float, float, float]:
-    """SE(2) inverse of an (x, y, yaw) pose."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return -(c * a[0] + s * a[1]), -(-s * a[0] + c * a[1]), -a[2]
 
 
 def stamp_to_ns(stamp: float, offset: float = 0.0) -> int:

@@ -1,0 +1,64 @@
+"""The package's layout (issue 13): a missing internal module is an error, never a silently missing command."""
+
+from __future__ import annotations
+
+import pytest
+
+from legibot_jax import cli
+
+
+def test_a_missing_command_module_is_an_error_not_a_missing_subcommand(monkeypatch):
+    monkeypatch.setattr(cli, "COMMAND_MODULES", cli.COMMAND_MODULES + ("legibot_jax.no_such_commands",))
+    with pytest.raises(ModuleNotFoundError) as e:
+        cli.build_parser()
+    assert e.value.name == "legibot_jax.no_such_commands"
+
+
+def test_every_command_module_registers_its_commands():
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    for name in ("plan", "simulate", "evaluate", "sweep", "tune", "run"):
+        assert name in sub.choices, name
+
+
+# ---- one angle wrap, one SE(2) ----------------------------------------------------------------
+
+import math  # noqa: E402
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from legibot_jax.geometry import se2_compose, se2_invert, wrap_angle  # noqa: E402
+
+
+def test_wrap_angle_is_one_function_for_floats_numpy_and_jax():
+    a = np.array([-3 * math.pi, -math.pi, -0.5, 0.0, 0.5, math.pi, 3 * math.pi + 0.25, 7.0])
+    want = np.arctan2(np.sin(a), np.cos(a))
+    want[np.isclose(want, -math.pi)] = math.pi  # (−π, π]
+    np.testing.assert_allclose(wrap_angle(a), want, atol=1e-12)
+    assert isinstance(wrap_angle(1.0), float) and wrap_angle(0.5) == 0.5  # exact in range
+    assert wrap_angle(-math.pi) == math.pi
+    out = jax.jit(wrap_angle)(jnp.asarray(a, jnp.float32))
+    assert isinstance(out, jax.Array)
+    np.testing.assert_allclose(np.asarray(out), want, atol=1e-5)
+    assert float(jax.grad(wrap_angle)(jnp.float32(2.0))) == 1.0
+
+
+def test_se2_compose_and_invert():
+    T_ab = (1.0, 2.0, 0.5)
+    T_bc = (-0.3, 0.4, 3.0)
+    x, y, yaw = se2_compose(T_ab, T_bc)
+    c, s = math.cos(0.5), math.sin(0.5)
+    assert (x, y) == pytest.approx((1.0 + c * -0.3 - s * 0.4, 2.0 + s * -0.3 + c * 0.4))
+    assert yaw == pytest.approx(3.5 - 2 * math.pi)
+    assert se2_compose(T_ab, se2_invert(T_ab)) == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+    assert se2_compose(se2_invert(T_ab), se2_compose(T_ab, T_bc)) == pytest.approx(T_bc, abs=1e-12)
+
+
+def test_the_ros2_bridge_and_the_pepper_drive_use_the_one_se2():
+    from legibot_jax.robot import pepper
+    from legibot_jax.ros2 import convert
+
+    assert convert.compose is se2_compose and convert.invert is se2_invert
+    assert pepper.se2_compose is se2_compose
