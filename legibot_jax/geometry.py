@@ -154,12 +154,14 @@ def grid_distance(p: jax.Array, sdf: jax.Array, origin: jax.Array, resolution: j
     v = jnp.clip((p[..., 1] - origin[1]) / resolution, 0.0, h - 1.0)
     j0 = jnp.clip(jnp.floor(u), 0, max(w - 2, 0)).astype(jnp.int32)
     i0 = jnp.clip(jnp.floor(v), 0, max(h - 2, 0)).astype(jnp.int32)
-    j1 = jnp.minimum(j0 + 1, w - 1)
-    i1 = jnp.minimum(i0 + 1, h - 1)
     fu = u - j0
     fv = v - i0
-    top = sdf[i0, j0] * (1 - fu) + sdf[i0, j1] * fu
-    bot = sdf[i1, j0] * (1 - fu) + sdf[i1, j1] * fu
+    # the four corners in one gather: (i0, j0), (i0, j0+1), (i0+1, j0), (i0+1, j0+1) of the flat grid
+    di, dj = min(1, h - 1), min(1, w - 1)
+    corner = jnp.array([0, dj, di * w, di * w + dj], jnp.int32)
+    c = jnp.take(sdf.reshape(-1), (i0 * w + j0)[..., None] + corner, mode="clip")  # (*, 4)
+    top = c[..., 0] * (1 - fu) + c[..., 1] * fu
+    bot = c[..., 2] * (1 - fu) + c[..., 3] * fu
     return top * (1 - fv) + bot * fv
 
 

@@ -230,7 +230,7 @@ def _newton_update(f, x: jax.Array, s: NewtonState) -> tuple[jax.Array, NewtonSt
     return x, NewtonState(fx, g, h, jnp.clip(mu, 1e-6, 1e6), dx), step
 
 
-def _minimise(f, x0: jax.Array, config: PlannerConfig, iters):
+def _minimise(f, x0: jax.Array, config: PlannerConfig, iters, learning_rate=None):
     """Minimise ``f(x)`` from ``x0`` with the configured optimiser.
 
     ``config.optimizer``:
@@ -238,18 +238,27 @@ def _minimise(f, x0: jax.Array, config: PlannerConfig, iters):
     * ``"newton"`` — damped Newton on the banded Hessian (:func:`_newton_update`); converged when
       a proposed step moves no waypoint more than ``config.tol``;
     * ``"adam"`` — optax Adam on the CHOMP-preconditioned gradient, step size decaying
-      geometrically from ``learning_rate`` to 5 % of it over ``iters``;
+      geometrically from ``learning_rate`` (default ``config.learning_rate``) to 5 % of it over ``iters``;
     * ``"lbfgs"`` — optax L-BFGS with its zoom line search.
 
-    With ``config.loop == "while"`` the loop stops at ``iters`` iterations (a traced value: warm
-    starts use a smaller cap without recompiling), at convergence, or at the first non-finite
-    update. With ``"scan"`` it runs exactly ``iters`` iterations (no convergence test in the loop:
-    vmapped lanes do not wait on each other's tests), freezing a lane whose update is non-finite.
+    ``config.loop``:
+
+    * ``"fixed"`` (default) — exactly ``iters`` iterations, a traced count (warm and cold steps share
+      one program). The trip count is the same for every vmapped lane, so the loop's predicate is not
+      batched: no lane waits on another's convergence test and no carry is masked. This is what makes
+      a warm replan cost its iterations and nothing else (README, Benchmarks);
+    * ``"while"`` — stops at ``iters``, at convergence (largest update ≤ ``config.tol``) or at the
+      first non-finite update. Under vmap every lane runs until the slowest has stopped;
+    * ``"scan"`` — ``max(task_iters, legible_iters)`` iterations of a static loop, the ones past
+      ``iters`` masked: reverse-mode differentiable through the iterations.
+
+    In "fixed" and "scan" a lane whose update turns non-finite keeps its last finite point.
 
     Returns:
         ``(x, iterations, status, f(x))``; on a non-finite result ``x0`` and NONFINITE_FALLBACK.
     """
     iters = jnp.asarray(iters, jnp.int32)
+    lr0 = jnp.asarray(config.learning_rate if learning_rate is None else learning_rate, jnp.float32)
     if config.optimizer == "newton":
         init = _newton_init
 
@@ -272,7 +281,7 @@ def _minimise(f, x0: jax.Array, config: PlannerConfig, iters):
 
         def update(x, s, i):
             u, s = opt.update(precond @ jax.grad(f)(x), s, x)
-            lr = config.learning_rate * 0.05 ** (i.astype(jnp.float32) / iters.astype(jnp.float32))
+            lr = lr0 * 0.05 ** (i.astype(jnp.float32) / iters.astype(jnp.float32))
             u = -lr * u
             return u, s, jnp.max(jnp.abs(u))
 
@@ -281,13 +290,20 @@ def _minimise(f, x0: jax.Array, config: PlannerConfig, iters):
         u, s, step = update(x, s, i)
         return x + u, s, i + 1, step
 
+    def guarded(c):
+        """One iteration; a lane whose update is non-finite keeps its last finite point (and stops moving)."""
+        new = body(c)
+        live = jnp.isfinite(new[3]) & jnp.all(jnp.isfinite(new[0]))
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), new, c)
+
     carry0 = (x0, init(x0), jnp.int32(0), jnp.float32(1e9))
-    if config.loop == "scan":
-        def scan_body(i, c):
-            x, s, n, step = c
-            new = body(c)
-            live = (i < iters) & jnp.isfinite(step) & jnp.all(jnp.isfinite(new[0]))
-            return jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), new, (x, s, n, step))
+    if config.loop == "fixed":
+        # A traced trip count shared by every lane: the loop's predicate is not batched under vmap,
+        # so no lane waits on another's convergence test and no carry is masked per iteration.
+        x, s, i, step = jax.lax.fori_loop(0, iters, lambda _, c: guarded(c), carry0)
+    elif config.loop == "scan":
+        def scan_body(k, c):
+            return jax.tree_util.tree_map(lambda a, b: jnp.where(k < iters, a, b), guarded(c), c)
 
         n_max = max(config.task_iters, config.legible_iters)
         x, s, i, step = jax.lax.fori_loop(0, n_max, scan_body, carry0)
@@ -304,12 +320,76 @@ def _minimise(f, x0: jax.Array, config: PlannerConfig, iters):
     return jnp.where(ok, x, x0), i, status.astype(jnp.int32), fx
 
 
+def _adam_lanes(f, x0: jax.Array, aux, config: PlannerConfig, iters, learning_rate=None):
+    r"""Adam on every lane at once: ``fixed`` iterations of one loop over a ``(B, n, 2)`` batch.
+
+    The same update as :func:`_minimise`'s ``"adam"`` with ``loop="fixed"``, lane by lane,
+    but the loop is written over the batch and only the gradient is vmapped:
+
+    .. math:: g_b = A^{-1} \nabla_x f(x_b; a_b),\qquad x_b \leftarrow x_b - \eta_i\,\mathrm{Adam}(g_b),
+              \qquad \eta_i = \eta_0\, 0.05^{i / N}
+
+    (A the CHOMP preconditioner, :func:`smoothing_preconditioner`). Adam is elementwise, so the lanes
+    never mix. Vmapping the gradient rather than the whole loop means the loop is traced once, not
+    re-traced by the batching rule of ``while_loop``, and its predicate is the shared counter.
+
+    Args:
+        f: ``f(x, a) -> ()`` with x ``(n, 2)`` and a one lane of ``aux``.
+        x0: ``(B, n, 2)`` starts.
+        aux: Pytree with leading axis B (per-lane data, e.g. the goal), or None.
+        config: Static config (``learning_rate``, ``tol``).
+        iters: Iterations (may be traced; the same for every lane).
+        learning_rate: Initial step size, m (default ``config.learning_rate``; may be traced).
+
+    Returns:
+        ``(x (B, n, 2), iterations (B,), status (B,), f(x) (B,))``; a lane with a non-finite
+        result returns its start and NONFINITE_FALLBACK.
+    """
+    iters = jnp.asarray(iters, jnp.int32)
+    lr0 = jnp.asarray(config.learning_rate if learning_rate is None else learning_rate, jnp.float32)
+    b = x0.shape[0]
+    opt = optax.scale_by_adam()
+    precond = smoothing_preconditioner(x0.shape[1])
+    grad = jax.vmap(jax.grad(f), in_axes=(0, None if aux is None else 0))
+
+    def body(i, c):
+        x, s, step = c
+        u, s_new = opt.update(jnp.einsum("ij,bjd->bid", precond, grad(x, aux)), s, x)
+        u = -(lr0 * 0.05 ** (i.astype(jnp.float32) / iters.astype(jnp.float32))) * u
+        x_new = x + u
+        step_new = jnp.max(jnp.abs(u), axis=(1, 2))
+        live = jnp.isfinite(step_new) & jnp.all(jnp.isfinite(x_new), axis=(1, 2))  # a non-finite lane stops
+        keep = lambda new, old: jnp.where(live.reshape((b,) + (1,) * (new.ndim - 1)), new, old) if new.ndim else new
+        s_new = jax.tree_util.tree_map(lambda n_, o_: keep(n_, o_) if n_.ndim and n_.shape[0] == b else n_, s_new, s)
+        return keep(x_new, x), s_new, jnp.where(live, step_new, step)
+
+    x, _, step = jax.lax.fori_loop(0, iters, body, (x0, opt.init(x0), jnp.full((b,), 1e9, jnp.float32)))
+    fx = jax.vmap(f, in_axes=(0, None if aux is None else 0))(x, aux)
+    ok = jnp.all(jnp.isfinite(x), axis=(1, 2)) & jnp.isfinite(fx)
+    status = jnp.where(~ok, Status.NONFINITE_FALLBACK,
+                       jnp.where(step <= config.tol, Status.CONVERGED, Status.MAX_ITERATIONS)).astype(jnp.int32)
+    return jnp.where(ok[:, None, None], x, x0), jnp.broadcast_to(iters, (b,)), status, fx
+
+
+def _minimise_lanes(f, x0: jax.Array, aux, config: PlannerConfig, iters, learning_rate=None):
+    """:func:`_minimise` for a ``(B, n, 2)`` batch of starts, ``f(x, a)`` with per-lane ``aux`` (or None).
+
+    Adam with ``loop="fixed"`` (the default) runs :func:`_adam_lanes`; every other combination vmaps
+    :func:`_minimise` over the lanes (L-BFGS's line search and Newton's trust region are per lane).
+    """
+    if config.optimizer == "adam" and config.loop == "fixed":
+        return _adam_lanes(f, x0, aux, config, iters, learning_rate)
+    one = lambda x, a: _minimise(lambda y: f(y, a), x, config, iters, learning_rate)
+    return jax.vmap(one, in_axes=(0, None if aux is None else 0))(x0, aux)
+
+
 def _with_robot(scene: Scene, x: jax.Array) -> jax.Array:
     return jnp.concatenate([scene.robot_xy[None], x], axis=0)
 
 
 def predict_expected_paths(scene: Scene, weights: Weights, config: PlannerConfig,
-                           init: jax.Array | None = None, iters=None) -> tuple[jax.Array, jax.Array]:
+                           init: jax.Array | None = None, iters=None,
+                           learning_rate=None) -> tuple[jax.Array, jax.Array]:
     r"""The observer's expected path to every goal: ξ̃^G = argmin_ξ C_Task(ξ; G), vmapped over goals.
 
     Args:
@@ -318,6 +398,7 @@ def predict_expected_paths(scene: Scene, weights: Weights, config: PlannerConfig
         config: Static config.
         init: ``(G, w+1, 2)`` initial paths; straight lines when None.
         iters: Iteration cap (default ``config.task_iters``; may be traced).
+        learning_rate: Adam's initial step size, m (default ``config.learning_rate``; may be traced).
 
     Returns:
         ``(G, w+1, 2)`` paths (masked goal slots hold a finite, meaningless path) and ``(G,)`` status.
@@ -326,13 +407,12 @@ def predict_expected_paths(scene: Scene, weights: Weights, config: PlannerConfig
         init = straight_paths(scene, weights, config)
     empty = jnp.zeros((0, config.horizon + 1, 2), jnp.float32)
 
-    def one(goal, x0):
-        ctx = costs.CostContext(goal, empty)
-        f = lambda x: costs.task_cost(_with_robot(scene, x), scene, weights, ctx, config)
-        x, _, st, _ = _minimise(f, x0[1:], config, config.task_iters if iters is None else iters)
-        return _with_robot(scene, x), st
+    def f(x, goal):
+        return costs.task_cost(_with_robot(scene, x), scene, weights, costs.CostContext(goal, empty), config)
 
-    return jax.vmap(one)(scene.goals, init)
+    x, _, st, _ = _minimise_lanes(f, init[:, 1:], scene.goals, config,
+                                  config.task_iters if iters is None else iters, learning_rate)
+    return jax.vmap(lambda xi: _with_robot(scene, xi))(x), st
 
 
 def legible_starts(scene: Scene, expected: jax.Array, config: PlannerConfig) -> jax.Array:
@@ -356,8 +436,40 @@ def legible_starts(scene: Scene, expected: jax.Array, config: PlannerConfig) -> 
     return base[None] + (ks[:, None, None] * config.start_offset * prof[None, :, None]) * perp
 
 
+#: Two start lanes whose shifted paths are everywhere within this distance are duplicates, m:
+#: :func:`reseed_duplicates` gives all but one of them a fresh start.
+DUPLICATE_DISTANCE = 0.1
+
+
+def reseed_duplicates(lanes: jax.Array, fresh: jax.Array, keep: jax.Array) -> jax.Array:
+    r"""Per-lane warm starts, with every lane that duplicates another replaced by its fresh start.
+
+    Lane s duplicates lane s' when :math:`\max_t \lVert \xi^s_t - \xi^{s'}_t\rVert <` ``DUPLICATE_DISTANCE``.
+    In each group of duplicates the lane ``keep`` (the previous plan's) survives, else the lowest index.
+    When the lanes have converged onto one homotopy (the obstacle they went around is behind the
+    robot), this restores the spread of starts for the next obstacle; a reseeded lane then keeps
+    improving over the following replans, warm-started from itself.
+
+    Args:
+        lanes: ``(S, w+1, 2)`` the previous plan's lane paths, shifted.
+        fresh: ``(S, w+1, 2)`` :func:`legible_starts`.
+        keep: ``()`` int32, the lane that must survive.
+
+    Returns:
+        ``(S, w+1, 2)``.
+    """
+    n = lanes.shape[0]
+    d = jnp.max(safe_norm(lanes[:, None] - lanes[None]), axis=-1)  # (S, S)
+    idx = jnp.arange(n)
+    # s' outranks s: s' is the kept lane, or neither is and s' < s
+    outranks = (idx[None, :] == keep) | ((idx[:, None] != keep) & (idx[None, :] < idx[:, None]))
+    dup = jnp.any((d < DUPLICATE_DISTANCE) & outranks & (idx[:, None] != idx[None, :]), axis=1)
+    return jnp.where(dup[:, None, None], fresh, lanes)
+
+
 def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config: PlannerConfig,
-                     warm_path: jax.Array | None = None, iters=None) -> Plan:
+                     warm_path: jax.Array | None = None, iters=None, *, warm_lanes: jax.Array | None = None,
+                     warm_lane: jax.Array | None = None, learning_rate=None) -> Plan:
     r"""Minimise C_LA (Eq. 8) from every start (vmapped) and keep the best.
 
     .. math:: \xi^* = \arg\min_\xi\ C_{Task}(\xi) + \lambda_{sim} C_{Sim}(\xi) + \lambda_{fov} C_{FOV}(\xi)
@@ -367,6 +479,13 @@ def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config
     ties within ``config.switch_margin`` (relative), so the robot does not hop
     between homotopies (sides of an obstacle, bends) from one replan to the next.
 
+    Two ways to warm-start:
+
+    * ``warm_lanes`` — every lane starts from its own previous result (``Plan.candidates``, shifted),
+      so each one only tracks its local optimum and a few iterations suffice; ``warm_lane`` (the
+      previous plan's ``start``) is the warm start of the hysteresis. Used by :func:`plan_step`.
+    * ``warm_path`` — one extra lane holding the previous path; the other lanes start fresh.
+
     Args:
         scene: Scene.
         weights: Weights.
@@ -374,30 +493,33 @@ def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config
         config: Static config.
         warm_path: ``(w+1, 2)`` extra start (the previous plan, shifted), or None.
         iters: Iteration cap per start (default ``config.legible_iters``; may be traced).
+        warm_lanes: ``(n_starts, w+1, 2)`` the lanes' starts (replacing :func:`legible_starts`), or None.
+        warm_lane: ``()`` int32 lane of the hysteresis, or -1 for none (default: the ``warm_path`` lane
+            if given, else none).
+        learning_rate: Adam's initial step size, m (default ``config.learning_rate``; may be traced).
 
     Returns:
-        Plan (``expected_paths`` = ``expected``).
+        Plan (``expected_paths`` = ``expected``; ``candidates`` every lane's path).
     """
-    starts = legible_starts(scene, expected, config)
+    starts = legible_starts(scene, expected, config) if warm_lanes is None else warm_lanes
+    n_lanes = starts.shape[0]
     if warm_path is not None:
         starts = jnp.concatenate([starts, warm_path[None]], axis=0)
+        warm_lane = jnp.int32(n_lanes) if warm_lane is None else warm_lane
     ctx = costs.CostContext(scene.goals[scene.target], expected)
 
-    def f_of(x):
+    def f_of(x, _):
         return costs.legible_cost(_with_robot(scene, x), scene, weights, ctx, config)
 
-    def one(x0):
-        x, it, st, score = _minimise(f_of, x0[1:], config, config.legible_iters if iters is None else iters)
-        p = _with_robot(scene, x)
-        clear = costs.min_clearance(p, scene, config)
-        return p, it, st, score, clear
-
-    paths, its, sts, scores, clears = jax.vmap(one)(starts)
+    xs, its, sts, scores = _minimise_lanes(f_of, starts[:, 1:], None, config,
+                                           config.legible_iters if iters is None else iters, learning_rate)
+    paths = jax.vmap(lambda xi: _with_robot(scene, xi))(xs)
+    clears = jax.vmap(lambda p: costs.min_clearance(p, scene, config))(paths)
     finite = jnp.isfinite(scores) & (sts != Status.NONFINITE_FALLBACK)
     safe = finite & (clears >= 0.0)
-    if warm_path is not None:  # hysteresis: another start must beat the warm start by switch_margin
-        bonus = config.switch_margin * jnp.abs(scores[-1])
-        scores = scores.at[-1].add(-bonus)
+    if warm_lane is not None:  # hysteresis: another start must beat the warm start by switch_margin
+        is_warm = jnp.arange(starts.shape[0]) == warm_lane
+        scores = scores - is_warm * config.switch_margin * jnp.abs(scores)
     rank = jnp.where(safe, scores, jnp.where(finite, 1e6 + scores, jnp.inf))
     best = jnp.argmin(rank)
     path = paths[best]
@@ -405,18 +527,23 @@ def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config
     path = jnp.where(jnp.any(finite), path, starts[0])
     report = costs.breakdown(path, scene, weights, ctx, config, exact=True)
     report["min_clearance"] = costs.min_clearance(path, scene, config)
+    lanes = jnp.where(finite[:, None, None], paths, starts)[:n_lanes]
     return Plan(path=path, expected_paths=expected, costs=report, status=status,
-                iterations=its[best], start=best.astype(jnp.int32))
+                iterations=its[best], start=best.astype(jnp.int32), candidates=lanes)
 
 
 @partial(jax.jit, static_argnames=("config",))
 def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expected: jax.Array,
-              has_warm: jax.Array, elapsed: jax.Array, *, config: PlannerConfig) -> Plan:
+              has_warm: jax.Array, elapsed: jax.Array, warm_candidates: jax.Array | None = None,
+              warm_start: jax.Array | None = None, *, config: PlannerConfig) -> Plan:
     """One replanning step, jitted once per ``config``: predict, then optimise.
 
-    Warm-started steps (``has_warm``) cap every optimisation at ``config.warm_iters``: the shifted
-    previous solution is already close, and the cap is a traced value, so warm and cold steps
-    share one compiled program.
+    Warm-started steps (``has_warm``) run ``config.warm_iters`` iterations per optimisation (task
+    and legible) at Adam step size ``config.warm_learning_rate`` instead of the cold
+    ``task_iters`` / ``legible_iters`` at ``learning_rate``: every expected path starts from its own
+    previous solution, and with ``warm_candidates`` every legible lane from its own previous result
+    (duplicates reseeded, :func:`reseed_duplicates`), shifted by ``elapsed``. The counts are traced
+    values, so warm and cold steps share one compiled program.
 
     Args:
         scene: Scene (robot at its current state).
@@ -425,6 +552,9 @@ def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expecte
         warm_expected: ``(G, w+1, 2)`` the previous plan's expected paths.
         has_warm: ``()`` bool.
         elapsed: ``()`` seconds since the previous plan was made (the shift).
+        warm_candidates: ``(n_starts, w+1, 2)`` the previous plan's lanes (``Plan.candidates``), or
+            None: then the legible step adds the shifted ``warm_path`` as one extra lane to fresh starts.
+        warm_start: ``()`` int32 the previous plan's ``start`` (with ``warm_candidates``).
         config: Static config.
 
     Returns:
@@ -433,13 +563,23 @@ def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expecte
     """
     steps = elapsed / config.dt
     straight = straight_paths(scene, weights, config)
-    shifted_exp = jax.vmap(lambda p: shift_path(p, steps, scene.robot_xy))(warm_expected)
-    init_exp = jnp.where(has_warm, shifted_exp, straight)
+    shift = jax.vmap(lambda p: shift_path(p, steps, scene.robot_xy))
+    init_exp = jnp.where(has_warm, shift(warm_expected), straight)
     task_cap = jnp.where(has_warm, min(config.warm_iters, config.task_iters), config.task_iters)
     legible_cap = jnp.where(has_warm, min(config.warm_iters, config.legible_iters), config.legible_iters)
-    expected, exp_status = predict_expected_paths(scene, weights, config, init_exp, iters=task_cap)
-    warm = jnp.where(has_warm, shift_path(warm_path, steps, scene.robot_xy), expected[scene.target])
-    plan = optimize_legible(scene, weights, expected, config, warm_path=warm, iters=legible_cap)
+    lr = jnp.where(has_warm, config.warm_learning_rate, config.learning_rate)
+    expected, exp_status = predict_expected_paths(scene, weights, config, init_exp, iters=task_cap,
+                                                  learning_rate=lr)
+    if warm_candidates is None:
+        warm = jnp.where(has_warm, shift_path(warm_path, steps, scene.robot_xy), expected[scene.target])
+        plan = optimize_legible(scene, weights, expected, config, warm_path=warm, iters=legible_cap,
+                                warm_lane=jnp.where(has_warm, config.n_starts, -1), learning_rate=lr)
+    else:
+        fresh = legible_starts(scene, expected, config)
+        keep = jnp.clip(jnp.asarray(warm_start, jnp.int32), 0, config.n_starts - 1)
+        lanes = jnp.where(has_warm, reseed_duplicates(shift(warm_candidates), fresh, keep), fresh)
+        plan = optimize_legible(scene, weights, expected, config, iters=legible_cap, warm_lanes=lanes,
+                                warm_lane=jnp.where(has_warm, keep, -1), learning_rate=lr)
     exp_bad = jnp.any((exp_status == Status.NONFINITE_FALLBACK) & scene.goal_mask)
     status = jnp.where(exp_bad, Status.NONFINITE_FALLBACK, plan.status).astype(jnp.int32)
     return plan._replace(status=status)

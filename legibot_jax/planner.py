@@ -33,6 +33,8 @@ class LegibilityPlanner:
         t1 = self.config.horizon + 1
         self._cold_path = jnp.zeros((t1, 2), jnp.float32)
         self._cold_expected = jnp.zeros((self.config.max_goals, t1, 2), jnp.float32)
+        self._cold_lanes = jnp.zeros((self.config.n_starts, t1, 2), jnp.float32)
+        self._false, self._true, self._zero = jnp.asarray(False), jnp.asarray(True), jnp.asarray(0, jnp.int32)
 
     def check_scene(self, scene: Scene) -> None:
         """Raise InputError if ``scene`` was not built for this planner's capacities."""
@@ -62,12 +64,15 @@ class LegibilityPlanner:
         if baseline:
             weights = baseline_weights(weights)
         if warm_start is None:
-            wp, we, has = self._cold_path, self._cold_expected, False
+            wp, we, has, lanes, lane = self._cold_path, self._cold_expected, self._false, self._cold_lanes, self._zero
             elapsed = 0.0
         else:
-            wp, we, has = warm_start.path, warm_start.expected_paths, True
+            wp, we, has = warm_start.path, warm_start.expected_paths, self._true
+            lanes, lane = warm_start.candidates, warm_start.start
+            if lanes is None or tuple(lanes.shape) != tuple(self._cold_lanes.shape):  # a plan from elsewhere
+                lanes, lane = jnp.broadcast_to(jnp.asarray(wp, jnp.float32), self._cold_lanes.shape), self._zero
             elapsed = self.config.dt if elapsed is None else float(elapsed)
-        return plan_step(scene, weights, wp, we, jnp.asarray(has), jnp.asarray(elapsed, jnp.float32),
+        return plan_step(scene, weights, wp, we, has, jnp.asarray(elapsed, jnp.float32), lanes, lane,
                          config=self.config)
 
     def warmup(self, scene: Scene, weights: Weights) -> Plan:

@@ -236,9 +236,12 @@ class PlannerConfig:
         warm_iters: Iteration cap of both optimisations when warm-started from the previous plan (None: default).
         optimizer: "adam" (default; optax, CHOMP-preconditioned), "lbfgs" (optax) or "newton" (saddle-free
             damped Newton on the banded finite-difference Hessian; see README, Benchmarks, for why it is not the default).
-        loop: "while" (default: stop at convergence or the cap) or "scan" (exactly the cap, every lane;
-            reverse-mode differentiable through the iterations).
-        learning_rate: Adam step size, m.
+        loop: "fixed" (default: exactly the iteration count, one loop over every lane; see
+            :func:`legibot_jax.optimize._minimise`), "while" (stop each lane at convergence or the cap)
+            or "scan" (a static loop; reverse-mode differentiable through the iterations).
+        learning_rate: Adam's initial step size, m (it decays to 5 % over the iterations).
+        warm_learning_rate: Adam's initial step size in warm-started replans, m: the shifted previous
+            solution is close, so the first steps need not be as large.
         tol: Convergence threshold on the largest waypoint update, m.
         n_starts: Number of starts for the legible optimiser (odd: the target's path ± offsets).
         start_offset: Lateral offset between starts at mid-horizon, m.
@@ -274,8 +277,9 @@ class PlannerConfig:
     legible_iters: int | None = None
     warm_iters: int | None = None
     optimizer: str = "adam"
-    loop: str = "while"
+    loop: str = "fixed"
     learning_rate: float = 0.05
+    warm_learning_rate: float = 0.05
     tol: float = 1e-3
     n_starts: int = 5
     start_offset: float = 0.5
@@ -305,8 +309,8 @@ class PlannerConfig:
         for name, default in zip(("task_iters", "legible_iters", "warm_iters"), DEFAULT_ITERS[self.optimizer]):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, default)
-        if self.loop not in ("while", "scan"):
-            raise InputError("planner.loop", '"while" or "scan"', self.loop)
+        if self.loop not in ("fixed", "while", "scan"):
+            raise InputError("planner.loop", '"fixed", "while" or "scan"', self.loop)
 
         ints = ("horizon", "task_iters", "legible_iters", "warm_iters", "n_starts", "max_goals", "max_observers",
                 "max_circles", "max_segments")
@@ -318,7 +322,7 @@ class PlannerConfig:
                 raise InputError(f"planner.{name}", f"an integer ≤ {PLANNER_MAXIMA[name]} (its documented maximum)", v)
         if not isinstance(self.switch_margin, (int, float)) or not 0 <= self.switch_margin < 1:
             raise InputError("planner.switch_margin", "a number in [0, 1)", self.switch_margin)
-        for name in ("dt", "learning_rate", "tol", "start_offset", "vis_sharpness", "h_floor",
+        for name in ("dt", "learning_rate", "warm_learning_rate", "tol", "start_offset", "vis_sharpness", "h_floor",
                      "max_speed", "max_accel", "grid_resolution"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not (v > 0) or v == float("inf"):
@@ -364,6 +368,8 @@ class Plan(NamedTuple):
         status: ``()`` int32 :class:`Status`.
         iterations: ``()`` int32 iterations used by the chosen start.
         start: ``()`` int32 index of the start that won.
+        candidates: ``(n_starts, w+1, 2)`` every start lane's optimised path (``candidates[start]`` is
+            ``path``): the next replan warm-starts each lane from its own (None for hand-made plans).
     """
 
     path: jax.Array
@@ -372,3 +378,4 @@ class Plan(NamedTuple):
     status: jax.Array
     iterations: jax.Array
     start: jax.Array
+    candidates: jax.Array | None = None
