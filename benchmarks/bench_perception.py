@@ -32,7 +32,8 @@ import numpy as np
 import scipy
 
 from legibot_jax.perception.nodes import PerceptionPipeline
-from legibot_jax.perception.occupancy import LogOddsGrid, distance_grid
+from legibot_jax.maps import distance_grid
+from legibot_jax.perception.occupancy import LogOddsGrid
 from legibot_jax.perception.people import measure_people
 from legibot_jax.perception.synthetic import SyntheticSensor, World
 from legibot_jax.scenario import Person, load_scenario

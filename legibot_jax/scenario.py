@@ -17,6 +17,7 @@ import numpy as np
 import jax.numpy as jnp
 
 from legibot_jax.errors import CapacityError, InputError
+from legibot_jax.maps import distance_grid, load_map_yaml
 from legibot_jax.types import DEFAULT_WEIGHTS, PlannerConfig, Scene, Weights, make_weights
 
 _TOP_KEYS = {"name", "description", "robot", "goals", "observers", "obstacles", "planner", "people"}
@@ -706,8 +707,6 @@ def _unique(names: list[str], field: str, p: _Parser) -> None:
 def _load_grid(path: Path, p: _Parser):
     if not path.is_file():
         raise p.err("obstacles.map", "an existing map_server YAML file", str(path))
-    from legibot_jax.perception.occupancy import distance_grid, load_map_yaml
-
     occ = distance_grid(load_map_yaml(path))
     res = float(occ.resolution)
     return (np.asarray(occ.distance, np.float32), np.asarray(occ.origin, float) + 0.5 * res, res)

@@ -62,3 +62,33 @@ def test_the_ros2_bridge_and_the_pepper_drive_use_the_one_se2():
 
     assert convert.compose is se2_compose and convert.invert is se2_invert
     assert pepper.se2_compose is se2_compose
+
+
+# ---- layering -----------------------------------------------------------------------------------
+
+def _edges():
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("import_graph", root / "tools" / "import_graph.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.edges(root / "legibot_jax")
+
+
+CORE = ("legibot_jax.errors", "legibot_jax.registry", "legibot_jax.types", "legibot_jax.geometry",
+        "legibot_jax.costs", "legibot_jax.optimize", "legibot_jax.maps", "legibot_jax.scenario")
+
+
+def test_no_core_module_imports_perception_robot_or_the_stack():
+    bad = [(a, b) for a, b, _ in _edges() if a in CORE
+           and b.split(".")[1] in ("perception", "robot", "stack", "sim", "ros2", "evaluation")]
+    assert bad == []
+
+
+def test_the_map_type_is_the_bus_message():
+    from legibot_jax import maps
+    from legibot_jax.stack import messages
+
+    assert messages.OccupancyMap is maps.OccupancyMap

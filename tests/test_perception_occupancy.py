@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from legibot_jax.errors import InputError
-from legibot_jax.perception.occupancy import (LogOddsGrid, distance_grid, load_map_yaml, parse_flat_yaml,
-                                              write_map_yaml)
+from legibot_jax.maps import OccupancyMap, distance_grid, load_map_yaml, parse_flat_yaml, write_map_yaml
+from legibot_jax.perception.occupancy import LogOddsGrid
 from legibot_jax.perception.synthetic import SyntheticSensor, World
-from legibot_jax.stack.messages import LaserScan, OccupancyMap
+from legibot_jax.stack.messages import LaserScan
 
 MAPS = Path(__file__).parent / "data" / "maps"
 

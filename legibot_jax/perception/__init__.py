@@ -24,7 +24,8 @@ from legibot_jax.perception.detector import UltralyticsPoseDetector, detections_
 from legibot_jax.perception.keypoints import KEYPOINT_NAMES, PoseDetections, PoseDetector, RecordedPoseDetector
 from legibot_jax.perception.mediapipe_detector import MediaPipePoseDetector
 from legibot_jax.perception.nodes import GridNode, PeopleNode, PerceptionPipeline, SyntheticPerception
-from legibot_jax.perception.occupancy import LogOddsGrid, distance_grid, load_map_yaml, write_map_yaml
+from legibot_jax.maps import distance_grid, load_map_yaml, write_map_yaml
+from legibot_jax.perception.occupancy import LogOddsGrid
 from legibot_jax.perception.people import PeopleMeasurement, PeopleParams, measure_people
 from legibot_jax.perception.synthetic import SyntheticPerson, SyntheticSensor
 from legibot_jax.perception.tracker import Tracker, TrackerParams

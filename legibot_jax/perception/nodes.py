@@ -19,7 +19,8 @@ import numpy as np
 from legibot_jax.geometry import wrap_angle
 from legibot_jax.perception.camera import HeadCamera, pepper_head_camera
 from legibot_jax.perception.keypoints import PoseDetections
-from legibot_jax.perception.occupancy import LogOddsGrid, distance_grid
+from legibot_jax.maps import distance_grid
+from legibot_jax.perception.occupancy import LogOddsGrid
 from legibot_jax.perception.people import PeopleMeasurement, PeopleParams, measure_people
 from legibot_jax.perception.synthetic import SyntheticSensor
 from legibot_jax.perception.tracker import Tracker, TrackerParams

@@ -214,7 +214,7 @@ def replay_bag(path: str | Path, out_path: str | Path | None = None, *, scenario
     """
     import jax
 
-    from legibot_jax.perception.occupancy import distance_grid
+    from legibot_jax.maps import distance_grid
     from legibot_jax.planner import LegibilityPlanner, plan_to_numpy
     from legibot_jax.scenario import Scenario, load_scenario, make_scene
     from legibot_jax.types import PlannerConfig, make_weights

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from legibot_jax.maps import OccupancyMap  # noqa: F401 (the /map message; defined beside its file format)
+
 
 @dataclass(frozen=True)
 class Humans:
@@ -50,26 +52,6 @@ class ObserverMsg:
     heading: float
     fov: float = float(np.deg2rad(120.0))
     track_id: int = -1
-
-
-@dataclass(frozen=True)
-class OccupancyMap:
-    """An occupancy grid in the ROS convention, plus the planner's distance grid.
-
-    Attributes:
-        stamp: s.
-        occupancy: ``(H, W)`` int8; -1 unknown, 0 free, 100 occupied. Row ``i`` is
-            y = origin_y + (i + 0.5) * resolution, column ``j`` is x.
-        origin: World xy of the grid's corner (cell (0, 0)'s outer corner), m.
-        resolution: Cell size, m.
-        distance: Optional ``(H, W)`` signed distance to the nearest occupied cell, m.
-    """
-
-    stamp: float
-    occupancy: np.ndarray
-    origin: np.ndarray
-    resolution: float
-    distance: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
