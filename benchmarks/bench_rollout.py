@@ -9,6 +9,8 @@ Environment:
         32 × 32 time is projected from the measured rate, and the row says so.
     LEGIBOT_BENCH_TUNE_GRID: ``"NS,NF"`` points of tune's coarse grid (default ``"9,5"``; the CLI's is 33,17).
     LEGIBOT_BENCH_TUNE: "0" skips the tune row.
+    LEGIBOT_BENCH_PAIR: "1" also times the rollout without the safety filter (``RolloutConfig(safety=False)``,
+        the rollout before the filter was ported) in the same process, for a before/after pair.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ def _machine() -> str:
     return f"{platform.machine()} {os.cpu_count()} cores, {len(jax.devices())} × {d.device_kind} ({d.platform})"
 
 
-def _rollout_rate(batch: int) -> dict:
+def _rollout_rate(batch: int, safety: bool = True) -> dict:
     """Two batches of ``batch`` closed-loop runs over a λ grid; the second is timed."""
     import numpy as np
 
@@ -40,7 +42,7 @@ def _rollout_rate(batch: int) -> dict:
     from legibot_jax.sweep import run_batches
 
     scn = lj.load_scenario(SCENARIO)
-    rcfg = RolloutConfig(scn.config)
+    rcfg = RolloutConfig(scn.config, safety=safety)
     steps = default_steps(scn, rcfg)
     n = 2 * batch
     ls, lf = np.linspace(0.0, 80.0, n), np.linspace(0.0, 4.0, n)[::-1]
@@ -50,6 +52,7 @@ def _rollout_rate(batch: int) -> dict:
                               make_fn=lambda shard: rollout_fn(rcfg, steps, True, shard))
     timing["arrived"] = int(np.sum(out.arrived))
     timing["mean_replans"] = float(np.mean(out.replans))
+    timing["collisions"] = int(np.sum(out.collisions))
     return timing
 
 
@@ -98,6 +101,12 @@ def run() -> list[dict]:
                          f"{r['arrived']}/{r['plans']} arrived; goal ≥ 20"})
     rows.append({"benchmark": "first batch (compile + run)", "value": round(r["first_batch_s"], 1), "unit": "s",
                  "note": "once per config, steps and batch size"})
+    if os.environ.get("LEGIBOT_BENCH_PAIR", "0") == "1":
+        b = _rollout_rate(batch, safety=False)
+        rows.append({"benchmark": f"the same without the safety filter (before), batched over {b['batch_size']}",
+                     "value": round(b["plans_per_s"], 2), "unit": "rollouts/s",
+                     "note": f"same process; mean {b['mean_replans']:.0f} replans, {b['arrived']}/{b['plans']} arrived, "
+                             f"first batch {b['first_batch_s']:.0f} s"})
     if grid >= 32:
         s = _sweep_time(grid, batch)
         rows.append({"benchmark": f"{grid} × {grid} closed-loop sweep, one scene", "value": round(s["total_s"], 1),

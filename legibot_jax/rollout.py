@@ -15,7 +15,12 @@ ground-truth perception and no wall-clock deadline:
 * the trajectory controller (:func:`~legibot_jax.robot.controller.follow`, the same array-generic
   function the Python controller calls) turns the plan into a twist, the base clamps it to its limits
   (:func:`~legibot_jax.robot.controller.clamp_twist`) and integrates it exactly
-  (:func:`~legibot_jax.robot.base.integrate_twist`), holonomic or unicycle.
+  (:func:`~legibot_jax.robot.base.integrate_twist`), holonomic or unicycle;
+* every command first passes the loop's safety filter (:func:`~legibot_jax.robot.safety.safe_command`, the
+  same array-generic function, on the scenario's circles, walls and people at fixed capacity, masked);
+* warm starts are those of :meth:`LegibilityPlanner.plan <legibot_jax.planner.LegibilityPlanner.plan>`: the
+  last valid plan's path, expected paths and (when :func:`~legibot_jax.optimize.plan_step` takes
+  ``warm_candidates``) every lane's own result, shifted by the exact elapsed ticks × dt.
 
 The loop over replan periods is a ``lax.while_loop`` bounded by ``steps`` control ticks that stops as
 soon as every rollout of a batch has ended (a ``lax.scan`` would keep planning for frozen runs); each
@@ -48,10 +53,14 @@ from legibot_jax.optimize import plan_step
 from legibot_jax.robot.base import integrate_twist
 from legibot_jax.robot.controller import TrajectoryController, clamp_twist, follow
 from legibot_jax.robot.limits import RobotLimits
+from legibot_jax.robot.safety import PERSON_RADIUS, SAFETY_MARGIN, SAFETY_SCALES, Obstacles, safe_command
 from legibot_jax.scenario import Scenario, make_scene
 from legibot_jax.types import PlannerConfig, Scene, Status, Weights
 
 _CTRL = TrajectoryController(RobotLimits())
+#: Whether :func:`plan_step` takes per-lane warm starts (``warm_candidates``, ``Plan.candidates``); the rollout
+#: then carries them as :meth:`LegibilityPlanner.plan <legibot_jax.planner.LegibilityPlanner.plan>` does.
+_PER_LANE_WARM = "warm_candidates" in inspect.signature(plan_step).parameters
 #: The simulated observer's partial ends (fractions of the run) and Eq. 11's weights 1/k.
 _PARTIALS = (0.25, 0.5, 0.75)
 _EQ11 = np.array([1.0, 1.0 / 2.0, 1.0 / 3.0])
@@ -74,6 +83,13 @@ class RolloutConfig:
         max_people: Capacity for walking people.
         max_waypoints: Capacity for each person's waypoints (``(t, x, y)`` rows).
         max_schedule: Capacity for O*'s head-heading schedule rows.
+        safety: Pass every command through the safety filter (:func:`~legibot_jax.robot.safety.safe_command`,
+            the function the Python loop's :class:`~legibot_jax.robot.safety.SafetyFilter` calls), as
+            ``legibot simulate`` does by default.
+        safety_margin: The filter's clearance margin, m.
+        safety_scales: The filter's candidate scales of the linear velocity.
+        record_plans: Also return every replan's path, winning lane and iteration count
+            (:attr:`RolloutResult.plans`; the Python loop logs them in ``RunResult.replans``).
     """
 
     planner: PlannerConfig
@@ -91,6 +107,10 @@ class RolloutConfig:
     max_people: int = 2
     max_waypoints: int = 8
     max_schedule: int = 8
+    safety: bool = True
+    safety_margin: float = SAFETY_MARGIN
+    safety_scales: tuple = SAFETY_SCALES
+    record_plans: bool = False
 
     def __post_init__(self):
         if not isinstance(self.planner, PlannerConfig):
@@ -105,6 +125,17 @@ class RolloutConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name == "max_people" else 2):
                 raise InputError(f"rollout.{name}", "an integer ≥ 2" if name != "max_people" else "an integer ≥ 1", v)
+        if not isinstance(self.record_plans, bool):
+            raise InputError("rollout.record_plans", "true or false", self.record_plans)
+        if not isinstance(self.safety, bool):
+            raise InputError("rollout.safety", "true or false", self.safety)
+        m = self.safety_margin
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not (0 <= m < math.inf):
+            raise InputError("rollout.safety_margin", "a finite number ≥ 0", m)
+        sc = self.safety_scales
+        if (not isinstance(sc, tuple) or not sc or
+                not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 1 for v in sc)):
+            raise InputError("rollout.safety_scales", "a non-empty tuple of numbers in [0, 1]", sc)
         self.limits  # validates max_omega / max_alpha
 
     @property
@@ -151,6 +182,8 @@ class RolloutScene(NamedTuple):
         has_schedule: ``()`` bool; without a schedule the heading stays ``scene.observers[0, 2]``.
         has_observer: ``()`` bool, whether there is an O*.
         max_time: ``()`` the run times out at this time, s.
+        safety_radius: ``()`` radius of every person (observers and walkers) for the safety filter, m: the
+            Python filter's ``max(0.3, people's radii)``.
     """
 
     scene: Scene
@@ -168,6 +201,7 @@ class RolloutScene(NamedTuple):
     has_schedule: jax.Array
     has_observer: jax.Array
     max_time: jax.Array
+    safety_radius: jax.Array
 
 
 class RolloutResult(NamedTuple):
@@ -185,6 +219,12 @@ class RolloutResult(NamedTuple):
         path_length: ``()`` m.
         replans: ``()`` int32 planner calls.
         failed_plans: ``()`` int32 plans not followed (NONFINITE_FALLBACK or a non-finite path).
+        safety_interventions: ``()`` int32 control ticks at which the safety filter slowed or stopped the
+            command (the Python loop's ``safety_interventions``).
+        plans: With ``record_plans``: ``(N, w+1, 2)`` the plan of replan period n (made at tick n·R; zeros
+            after the end), else ``(0, w+1, 2)``; ``N = ⌈(steps+1)/R⌉``.
+        plan_starts: ``(N,)`` int32 its winning lane (``Plan.start``), -1 where no plan was made.
+        plan_iterations: ``(N,)`` int32 its iterations (``Plan.iterations``).
     """
 
     trajectory: jax.Array
@@ -196,6 +236,10 @@ class RolloutResult(NamedTuple):
     path_length: jax.Array
     replans: jax.Array
     failed_plans: jax.Array
+    safety_interventions: jax.Array
+    plans: jax.Array
+    plan_starts: jax.Array
+    plan_iterations: jax.Array
 
 
 # ---- building inputs (host, validated) -----------------------------------------------------------
@@ -302,7 +346,8 @@ def rollout_scene(scenario: Scenario, config: RolloutConfig, *, max_time: float 
                         body_mask=jnp.asarray(np.arange(cfg.max_observers) < len(obs)), people_waypoints=f32(wp),
                         people_radius=f32(rad), people_mask=jnp.asarray(pmask),
                         people_slot=jnp.asarray(slot, jnp.int32), observer_schedule=f32(sched),
-                        has_schedule=jnp.asarray(has_sched), has_observer=jnp.asarray(k >= 0), max_time=f32(mt))
+                        has_schedule=jnp.asarray(has_sched), has_observer=jnp.asarray(k >= 0), max_time=f32(mt),
+                        safety_radius=f32(max([PERSON_RADIUS] + [float(p.radius) for p in scenario.people])))
 
 
 def stack(trees):
@@ -355,6 +400,21 @@ def clearance(rs: RolloutScene, xy: jax.Array, t: jax.Array) -> jax.Array:
     return jnp.minimum(jnp.minimum(d_c.min(), d_p.min()), d_s.min()) - sc.robot_radius
 
 
+def safety_obstacles(rs: RolloutScene, t) -> Obstacles:
+    """What the Python loop's safety filter checks at ``t``, at fixed capacity (masked).
+
+    The scenario's circles, every observer's body and every walking person at its place at ``t``, all
+    people as discs of ``rs.safety_radius`` held where they stand (the filter's default), and the walls.
+    """
+    pxy, _ = _people_at(rs, t)
+    r = rs.safety_radius
+    bodies = rs.bodies.at[:, 2].set(r)
+    people = jnp.concatenate([pxy, jnp.broadcast_to(r, pxy.shape[:1])[:, None]], axis=1)
+    circles = jnp.concatenate([rs.tables, bodies, people])
+    mask = jnp.concatenate([rs.static_mask, rs.body_mask, rs.people_mask])
+    return Obstacles(circles, jnp.zeros_like(circles[:, :2]), rs.walls, None, mask, rs.wall_mask)
+
+
 def planner_scene(rs: RolloutScene, t, xy, yaw, vel_world) -> Scene:
     """The Scene the planner node builds at ``t``: people at their place and velocity, O*'s heading then."""
     sc = rs.scene
@@ -379,7 +439,9 @@ class _Carry(NamedTuple):
     ctrl_prev: jax.Array  # (3,) the controller's last command
     path: jax.Array       # the last valid plan (followed, and the warm start)
     expected: jax.Array
-    plan_t: jax.Array
+    lanes: jax.Array      # (n_starts, w+1, 2) the last valid plan's lane paths (Plan.candidates), per-lane warm starts
+    lane: jax.Array       # () int32 its winning lane (Plan.start)
+    plan_k: jax.Array     # the tick of the last valid plan (elapsed times are tick differences × dt, exact)
     has_plan: jax.Array
     done: jax.Array
     arrived: jax.Array
@@ -387,7 +449,11 @@ class _Carry(NamedTuple):
     collisions: jax.Array
     replans: jax.Array
     failed: jax.Array
+    interventions: jax.Array
     traj: jax.Array
+    plans: jax.Array
+    plan_starts: jax.Array
+    plan_iterations: jax.Array
 
 
 def _vel_world(yaw, cmd):
@@ -423,27 +489,46 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
         live = ~c.done
         t = c.k.astype(f32) * f32(dt_c)
         scene = planner_scene(rs, t, c.xy, c.yaw, _vel_world(c.yaw, c.base_cmd))
-        elapsed = jnp.where(c.has_plan, t - c.plan_t, 0.0)
-        plan = plan_step(scene, weights, c.path, c.expected, c.has_plan, elapsed, config=pc)
+        elapsed = jnp.where(c.has_plan, (c.k - c.plan_k).astype(f32) * f32(dt_c), 0.0)
+        if _PER_LANE_WARM:  # the planner warm-starts every lane from its own last result (as LegibilityPlanner.plan)
+            plan = plan_step(scene, weights, c.path, c.expected, c.has_plan, elapsed, c.lanes, c.lane, config=pc)
+            lanes, lane = plan.candidates, plan.start
+        else:
+            plan = plan_step(scene, weights, c.path, c.expected, c.has_plan, elapsed, config=pc)
+            lanes, lane = c.lanes, c.lane
         ok = live & (plan.status != Status.NONFINITE_FALLBACK) & jnp.all(jnp.isfinite(plan.path))
+        if config.record_plans:
+            n = jnp.minimum(c.k // R, c.plans.shape[0] - 1)
+            c = c._replace(plans=c.plans.at[n].set(jnp.where(live, plan.path, c.plans[n])),
+                           plan_starts=c.plan_starts.at[n].set(jnp.where(live, plan.start, c.plan_starts[n])),
+                           plan_iterations=c.plan_iterations.at[n].set(
+                               jnp.where(live, plan.iterations, c.plan_iterations[n])))
         return c._replace(path=jnp.where(ok, plan.path, c.path), expected=jnp.where(ok, plan.expected_paths, c.expected),
-                          plan_t=jnp.where(ok, t, c.plan_t), has_plan=c.has_plan | ok,
+                          lanes=jnp.where(ok, lanes, c.lanes), lane=jnp.where(ok, lane, c.lane),
+                          plan_k=jnp.where(ok, c.k, c.plan_k), has_plan=c.has_plan | ok,
                           replans=c.replans + live.astype(jnp.int32),
                           failed=c.failed + (live & ~ok).astype(jnp.int32))
 
     def control(c: _Carry) -> _Carry:
-        """One control tick: command from the plan, the base's clamp, exact integration (unless ended)."""
+        """One control tick: command from the plan, the safety filter, the base's clamp, exact integration."""
         live = ~c.done
         t = c.k.astype(f32) * f32(dt_c)
-        tau = t - c.plan_t
+        tau = (c.k - c.plan_k).astype(f32) * f32(dt_c)
         cmd = follow(c.path, pc.dt, tau, c.xy, c.yaw, c.ctrl_prev, dt_c, limits, config.k_pos, config.k_yaw,
                      config.lead, config.face_motion_speed, xp=jnp)
         cmd = jnp.where(c.has_plan & (tau <= config.hold_time), cmd, 0.0)
+        intervened = jnp.asarray(False)
+        if config.safety:
+            cmd, scale, _ = safe_command(c.xy, c.yaw, cmd, c.ctrl_prev, safety_obstacles(rs, t), sc.robot_radius,
+                                         limits, dt_c, margin=config.safety_margin, scales=config.safety_scales,
+                                         xp=jnp)
+            intervened = scale != 1.0
         base_cmd = clamp_twist(cmd, c.base_cmd, dt_c, limits, xp=jnp)
         xy, yaw = integrate_twist(c.xy, c.yaw, base_cmd, dt_c, xp=jnp)
         keep = lambda new, old: jnp.where(live, new, old)  # noqa: E731
         return c._replace(k=c.k + live.astype(jnp.int32), xy=keep(xy, c.xy), yaw=keep(yaw, c.yaw),
-                          base_cmd=keep(base_cmd, c.base_cmd), ctrl_prev=keep(cmd, c.ctrl_prev))
+                          base_cmd=keep(base_cmd, c.base_cmd), ctrl_prev=keep(cmd, c.ctrl_prev),
+                          interventions=c.interventions + (live & intervened).astype(jnp.int32))
 
     def period(c: _Carry) -> _Carry:
         c = control(replan(record(c)))
@@ -452,12 +537,16 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
         return c
 
     xy0 = sc.robot_xy.astype(f32)
+    n_plans = -(-(steps + 1) // R) if config.record_plans else 0
     c0 = _Carry(k=jnp.int32(0), xy=xy0, yaw=sc.robot_yaw.astype(f32), base_cmd=jnp.zeros(3, f32),
                 ctrl_prev=jnp.zeros(3, f32), path=jnp.zeros((t1, 2), f32),
-                expected=jnp.zeros((pc.max_goals, t1, 2), f32), plan_t=f32(0.0), has_plan=jnp.asarray(False),
+                expected=jnp.zeros((pc.max_goals, t1, 2), f32), lanes=jnp.zeros((pc.n_starts, t1, 2), f32),
+                lane=jnp.int32(0), plan_k=jnp.int32(0), has_plan=jnp.asarray(False),
                 done=jnp.asarray(False), arrived=jnp.asarray(False), min_clear=f32(jnp.inf),
                 collisions=jnp.int32(0), replans=jnp.int32(0), failed=jnp.int32(0),
-                traj=jnp.zeros((steps + 1, 4), f32))
+                interventions=jnp.int32(0), traj=jnp.zeros((steps + 1, 4), f32),
+                plans=jnp.zeros((n_plans, t1, 2), f32), plan_starts=jnp.full((n_plans,), -1, jnp.int32),
+                plan_iterations=jnp.zeros((n_plans,), jnp.int32))
     c = jax.lax.while_loop(lambda c: ~c.done, period, c0)
     n = jnp.minimum(c.k, steps) + 1
     idx = jnp.arange(steps + 1)
@@ -466,7 +555,8 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
     length = jnp.sum(jnp.where(idx[1:] < n, step_len, 0.0))
     return RolloutResult(trajectory=traj, n_rows=n.astype(jnp.int32), arrived=c.arrived, time=traj[n - 1, 0],
                          min_clearance=c.min_clear, collisions=c.collisions, path_length=length,
-                         replans=c.replans, failed_plans=c.failed)
+                         replans=c.replans, failed_plans=c.failed, safety_interventions=c.interventions,
+                         plans=c.plans, plan_starts=c.plan_starts, plan_iterations=c.plan_iterations)
 
 
 # ---- the simulated observer in JAX (differentiable) ----------------------------------------------

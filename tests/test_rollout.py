@@ -1,5 +1,6 @@
 """The JAX closed-loop rollout against the Python loop (`legibot simulate`, deadlines off), on the built-in scenarios.
 
+Both loops run the safety filter (``robot.safety.safe_command``, numpy in the loop, ``jax.numpy`` in the rollout).
 One compiled rollout per planner config (and one ``steps`` bound for all) serves every case; the Python runs
 share the loop's planner per config. CI runs two restaurant scenes and the head-turn schedule (two compiled
 configs); ``LEGIBOT_ROLLOUT_SCENARIOS=all`` runs every built-in scenario (the README gives that run's deviations).
@@ -8,7 +9,6 @@ configs); ``LEGIBOT_ROLLOUT_SCENARIOS=all`` runs every built-in scenario (the RE
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import math
 import os
 
@@ -23,34 +23,52 @@ from legibot_jax.evaluation import evaluate_run
 from legibot_jax.robot.base import integrate_twist
 from legibot_jax.robot.controller import clamp_twist, follow
 from legibot_jax.robot.limits import RobotLimits
+from legibot_jax.robot.safety import Obstacles, safe_command
 from legibot_jax.rollout import (RolloutConfig, default_steps, legibility, rollout, rollout_fn, rollout_scene,
                                  trajectory)
+from legibot_jax.scenario import Observer
 from legibot_jax.sim import simulate
 from legibot_jax.sim.loop import clearance_at
 
 ALL = lj.builtin_scenarios()
 CI_SET = ["restaurant-s1-target0", "restaurant-s2-target1", "head-turn"]  # two compiled configs
-#: The closed loop amplifies float32-level differences (other fusions, float64 vs float32 integration), so the runs
-#: drift apart near the goal by up to 17 cm in our measurements (README, "Equivalence with the Python loop"); the
-#: issue's 5 cm is not met everywhere on the current planner. This bound catches a wrong loop (a wrong controller,
-#: limit, replan period or scene is off by metres) without claiming more than was measured.
-TRACK_TOL = 0.25
+#: The issue asks for 5 cm at every sample; two float32 compilations of this planner cannot promise it (README,
+#: "Equivalence with the Python loop"). The optimiser stops at a convergence test (largest update ≤ tol = 1 mm):
+#: differences of 1e-6 m between the compiled programs change an iteration count, hence the plan by ~1 mm, and the
+#: closed loop accumulates that into centimetres. `legibot simulate` itself, started 1 µm away, drifts from its
+#: own run by up to 14 cm (toy-two-goals). What the test holds to, with the measured values in two processes:
+#: the first two replans are the same plans (the cold plan from the same scene, then the warm one after four
+#: control ticks: measured ≤ 0.02 mm; the third or fourth may already differ by centimetres at the horizon's end) ...
+SAME_PLANS, PLAN_TOL = 2, 1e-3
+#: ... every sample of each run lies within PATH_BOUND of the other run's path (measured 0.4-10.6 cm over the
+#: twelve scenarios in two processes; the issue's 5 cm held in 15 of 23 cases) ...
+PATH_BOUND = 0.15
+#: ... and same-time samples within TIME_BOUND: a run whose convergence split differently lags by a few ticks
+#: (13-15 ticks on restaurant-s2-target0: 34-38 cm at 0.5 m/s; 9 ticks on fig6-head-110: 25 cm); arrival
+#: ticks within ROWS_TOL of the run.
+TIME_BOUND = 0.50
+ROWS_TOL = 0.05
 NAMES = ALL if os.environ.get("LEGIBOT_ROLLOUT_SCENARIOS") == "all" else CI_SET
 
 
 @pytest.fixture(scope="module")
 def setup():
     scns = {n: lj.load_scenario(n) for n in ALL}
-    cfgs = {n: RolloutConfig(s.config) for n, s in scns.items()}
+    cfgs = {n: RolloutConfig(s.config, record_plans=True) for n, s in scns.items()}
     return scns, cfgs, default_steps(list(scns.values()), cfgs[ALL[0]])
 
 
-def _python_run(scn):
-    """The Python loop with deadlines off (and no safety filter where the loop has one: the rollout has none)."""
-    kw = {"deadline": math.inf}
-    if "safety" in inspect.signature(lj.sim.loop.run_closed_loop).parameters:
-        kw["safety"] = False
-    return simulate(scn, "legible", **kw)
+def _python_run(scn, **kw):
+    """``legibot simulate``'s loop with deadlines off (the Python loop never drops a plan then); safety filter on."""
+    return simulate(scn, "legible", deadline=math.inf, **kw)
+
+
+def _path_distance(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Distance of every point ``(N, 2)`` to the polyline ``(M, 2)``: ``(N,)``."""
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    u = np.clip(np.sum((p[:, None] - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-18), 0.0, 1.0)
+    return np.min(np.linalg.norm(a + u[..., None] * ab - p[:, None], axis=-1), axis=1)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -62,13 +80,22 @@ def test_rollout_matches_the_python_loop(setup, name):
     tj = trajectory(res)
     run = _python_run(scn)
     py = run.trajectory
-    # same arrival at about the same time, the same path within TRACK_TOL at every sample, L within 0.01
+    # same arrival at about the same time, the same path at every sample, L within 0.01
     assert bool(res.arrived) == run.reached
     n = min(len(tj), len(py))
     np.testing.assert_allclose(tj[:n, 0], py[:n, 0], atol=1e-4)
-    assert abs(len(tj) - len(py)) <= 0.1 * len(py), (len(tj), len(py))
+    assert abs(len(tj) - len(py)) <= ROWS_TOL * len(py), (len(tj), len(py))
+    path_dev = max(_path_distance(tj[:, 1:3], py[:, 1:3]).max(), _path_distance(py[:, 1:3], tj[:, 1:3]).max())
+    assert path_dev <= PATH_BOUND, (name, float(path_dev))
     dev = np.hypot(*(tj[:n, 1:3] - py[:n, 1:3]).T)
-    assert dev.max() <= TRACK_TOL, (name, float(dev.max()), int(dev.argmax()))
+    assert dev.max() <= TIME_BOUND, (name, float(dev.max()), int(dev.argmax()))
+    # the same plans until the first convergence split (the loops agree to float32 precision until then)
+    py_plans = [r["path"] for r in run.replans if "path" in r]
+    assert len(py_plans) == len(run.replans) and int(res.replans) >= SAME_PLANS
+    plan_dev = [float(np.abs(res.plans[i] - py_plans[i]).max()) for i in range(SAME_PLANS)]
+    assert max(plan_dev) <= PLAN_TOL, (name, plan_dev)
+    # the safety filter acts at the same moments (its choice is a threshold: allow a few ticks either way)
+    assert abs(int(res.safety_interventions) - run.safety_interventions) <= 3
     assert float(res.path_length) == pytest.approx(run.path_length, rel=0.05)
     ev_j, ev_p = evaluate_run(scn, tj), evaluate_run(scn, py)
     assert abs(ev_j["L_hard"] - ev_p["L_hard"]) <= 0.01, (ev_j["L_hard"], ev_p["L_hard"])
@@ -188,3 +215,59 @@ def test_gradients_through_a_short_rollout_match_finite_differences():
                    for e in np.eye(2, dtype=np.float32)], axis=1)
     np.testing.assert_allclose(g, fd, rtol=0.1, atol=0.05 * np.abs(g).max())
     check_grads(f, (theta,), order=1, modes=("fwd",), eps=eps, atol=0.05 * np.abs(g).max(), rtol=0.1)
+
+
+def _random_obstacles(rng, n_circles, n_walls, capacity):
+    """The same obstacles as exact numpy lists and as a padded, masked jax.numpy :class:`Obstacles`."""
+    circles = np.c_[rng.uniform(-1.0, 1.0, (n_circles, 2)), rng.uniform(0.1, 0.4, n_circles)]
+    walls = np.c_[rng.uniform(-1.2, 1.2, (n_walls, 2)), rng.uniform(-1.2, 1.2, (n_walls, 2))]
+    exact = Obstacles(circles, np.zeros((n_circles, 2)), walls)
+    pad = lambda a, w: np.concatenate([a, np.full((capacity - len(a), w), 9.0)])  # noqa: E731 (far, and masked)
+    masked = Obstacles(jnp.asarray(pad(circles, 3), jnp.float32), jnp.zeros((capacity, 2), jnp.float32),
+                       jnp.asarray(pad(walls, 4), jnp.float32), None, jnp.arange(capacity) < n_circles,
+                       jnp.arange(capacity) < n_walls)
+    return exact, masked
+
+
+@pytest.mark.parametrize("kinematics", ["holonomic", "unicycle"])
+def test_safety_filter_is_one_implementation_for_numpy_and_jax(kinematics):
+    """safe_command under jax.numpy on padded, masked obstacles is the loop's numpy filter (same choice, same command)."""
+    rng = np.random.default_rng(16)
+    lim = RobotLimits(max_speed=0.5, max_accel=0.5, kinematics=kinematics)
+    law = jax.jit(lambda xy, yaw, cmd, prev, obs: safe_command(xy, yaw, cmd, prev, obs, 0.3, lim, 0.05, xp=jnp))
+    scaled = 0
+    for _ in range(60):
+        exact, masked = _random_obstacles(rng, int(rng.integers(0, 4)), int(rng.integers(0, 3)), 4)
+        xy, yaw = rng.uniform(-1.5, 1.5, 2), rng.uniform(-3, 3)
+        cmd, prev = rng.normal(0, 0.4, 3), rng.normal(0, 0.2, 3)
+        if kinematics == "unicycle":
+            prev[:2] = abs(prev[0]), 0.0
+        want, scale, worst = safe_command(xy, yaw, cmd, prev, exact, 0.3, lim, 0.05)
+        got, g_scale, g_worst = law(*(jnp.asarray(v, jnp.float32) for v in (xy, yaw, cmd, prev)), masked)
+        np.testing.assert_allclose(np.asarray(got), want, atol=1e-5)
+        assert float(g_scale) == scale
+        if np.isfinite(worst) and scale != 1.0:
+            assert float(g_worst) == pytest.approx(worst, abs=1e-4)
+        scaled += scale != 1.0
+    assert scaled >= 5  # the cases reach the filter's slow path, not only its fast one
+
+
+def test_the_rollout_filters_every_command_as_the_loop_does(setup):
+    """A planner told to ignore obstacles drives at a standing person: the loop without its filter collides; the
+    rollout (with the filter, as `legibot simulate`) stops short of contact exactly where the loop's filter does."""
+    scns, cfgs, steps = setup
+    base = scns["head-turn"]
+    scn = dataclasses.replace(base, observers=(*base.observers, Observer("standing", np.array([0.35, 1.0]), 0.0)))
+    cfg = cfgs["head-turn"]  # the same compiled rollout as head-turn's (an observer is no static obstacle)
+    assert RolloutConfig(scn.config, record_plans=True) == cfg and cfg.safety
+    w = scn.weights._replace(obstacle=jnp.float32(0.0), lambda_sim=jnp.float32(0.0), lambda_fov=jnp.float32(0.0))
+    unfiltered = _python_run(scn, weights=w, safety=False, max_time=10.0)
+    assert unfiltered.collisions > 0
+    filtered = _python_run(scn, weights=w, max_time=10.0)
+    res = jax.device_get(rollout(rollout_scene(scn, cfg, max_time=10.0), w, cfg, steps))
+    assert int(res.collisions) == filtered.collisions == 0
+    assert float(res.min_clearance) >= 0.0 and int(res.safety_interventions) > 0
+    assert abs(int(res.safety_interventions) - filtered.safety_interventions) <= 3
+    tj = trajectory(res)
+    assert len(tj) == len(filtered.trajectory)
+    assert np.hypot(*(tj[:, 1:3] - filtered.trajectory[:, 1:3]).T).max() <= 0.05

@@ -28,10 +28,13 @@ Because braking from a safe command is the next step of its own rollout, a robot
 safe among static obstacles: the filter never drives it into contact (exactly so for the simulated base,
 whose integrator the rollout reuses; for a real drive up to its tracking error, which ``margin`` covers).
 
-The functions are pure numpy on small arrays. The rollout (:func:`stopping_rollout`) has a fixed step
-count and reuses the array-generic ``clamp_twist``/``integrate_twist``; the only data-dependent branches of
-:func:`safe_command` are its fast path (nothing within reach) and the final choice, both expressible with
-``where``/``argmax``, so it ports to ``jax.numpy`` for a JAX closed loop.
+Everything here is written once for ``numpy`` and ``jax.numpy`` (the ``xp`` argument), as the
+controller's ``follow``/``clamp_twist`` and the base's ``integrate_twist`` are: the Python loop calls
+:func:`safe_command` with numpy on the exact obstacle lists, the JAX closed-loop rollout
+(:mod:`legibot_jax.rollout`) calls the same function with ``jax.numpy`` on fixed-capacity, masked
+obstacles. The rollout (:func:`stopping_rollout`) has a fixed step count; the only data-dependent
+branches of :func:`safe_command` are its fast path (nothing within reach; numpy only, it gives the same
+answer) and the final choice, an ``argmax`` under ``where``.
 """
 
 from __future__ import annotations
@@ -52,59 +55,93 @@ PERSON_RADIUS = 0.3
 class Obstacles(NamedTuple):
     """What the robot must not touch, in the world frame at time 0 of a rollout.
 
+    The numpy callers pass exactly the obstacles there are; a traced (``jax.numpy``) caller passes
+    fixed-capacity arrays and the masks of the slots in use.
+
     Attributes:
         circles: ``(N, 3)`` rows (x, y, r): tables, posts, people's bodies.
         circle_vel: ``(N, 2)`` velocity of each circle (0 for static ones), m/s.
         segments: ``(S, 4)`` wall segments (x1, y1, x2, y2).
-        grid: ``None`` or ``(sdf (H, W), origin_centre (2,), resolution)`` distance grid of a map.
+        grid: ``None`` or ``(sdf (H, W), origin_centre (2,), resolution)`` distance grid of a map (numpy only).
+        circle_mask: ``None`` (every row counts) or ``(N,)`` bool.
+        segment_mask: ``None`` (every row counts) or ``(S,)`` bool.
     """
 
     circles: np.ndarray
     circle_vel: np.ndarray
     segments: np.ndarray
     grid: tuple | None = None
+    circle_mask: np.ndarray | None = None
+    segment_mask: np.ndarray | None = None
 
 
-def disc_clearance(points: np.ndarray, times: np.ndarray, obstacles: Obstacles, radius: float) -> np.ndarray:
-    """Clearance of a disc of ``radius`` at ``points`` (``(..., 2)``) at ``times`` (``(...)`` s from now).
+def segment_distance(p, seg, xp=np):
+    r"""Distance from points ``(M, 2)`` to segments ``(S, 4)``: ``(M, S)`` (array-generic).
 
-    Circles move at their velocity; segments and the grid are static. ``inf`` without obstacles.
+    .. math:: d(q, \overline{ab}) = \lVert a + u\,(b - a) - q \rVert,\quad
+        u = \operatorname{clip}\Big(\frac{(q - a)\cdot(b - a)}{\lVert b - a\rVert^2}, 0, 1\Big)
+    """
+    a, b = seg[None, :, :2], seg[None, :, 2:]
+    ab = b - a
+    ap = p[:, None, :] - a
+    den = xp.maximum(xp.sum(ab * ab, axis=-1), 1e-18)
+    u = xp.clip(xp.sum(ap * ab, axis=-1) / den, 0.0, 1.0)
+    r = ap - u[..., None] * ab
+    return xp.sqrt(xp.sum(r * r, axis=-1))
+
+
+def disc_clearance(points, times, obstacles: Obstacles, radius: float, xp=np):
+    r"""Clearance of a disc of ``radius`` at ``points`` (``(..., 2)``) at ``times`` (``(...)`` s from now).
+
+    .. math:: c(q, t) = \min\big(\min_i \lVert q - (c_i + t\,v_i)\rVert - r_i,\ \min_j d(q, s_j),\
+        \mathrm{sdf}(q)\big) - r
+
+    Circles move at their velocity; segments and the grid are static; masked rows do not count.
+    ``inf`` without obstacles. Array-generic (``xp`` is ``numpy`` or ``jax.numpy``; the grid is numpy only).
 
     Returns:
         ``(...)`` clearances, m (negative: overlap).
     """
-    p = np.asarray(points, dtype=np.float64)
-    tt = np.asarray(times, dtype=np.float64)
+    f = np.float64 if xp is np else None
+    p = xp.asarray(points, dtype=f)
     shape = p.shape[:-1]
     p = p.reshape(-1, 2)
-    tt = np.broadcast_to(tt, shape).reshape(-1)
-    d = np.full(len(p), np.inf)
-    c = np.asarray(obstacles.circles, dtype=np.float64).reshape(-1, 3)
-    if len(c):
-        cv = np.asarray(obstacles.circle_vel, dtype=np.float64).reshape(-1, 2)
+    tt = xp.broadcast_to(xp.asarray(times, dtype=f), shape).reshape(-1)
+    d = xp.full((p.shape[0],), xp.inf, dtype=p.dtype)
+    c = xp.asarray(obstacles.circles, dtype=f).reshape(-1, 3)
+    if c.shape[0]:
+        cv = xp.asarray(obstacles.circle_vel, dtype=f).reshape(-1, 2)
         centre = c[None, :, :2] + tt[:, None, None] * cv[None]
-        d = np.minimum(d, np.min(np.hypot(*(p[:, None] - centre).transpose(2, 0, 1)) - c[None, :, 2], axis=1))
-    s = np.asarray(obstacles.segments, dtype=np.float64).reshape(-1, 4)
-    if len(s):
-        from legibot_jax.evaluation.metrics import _segment_distance
-
-        d = np.minimum(d, _segment_distance(p, s).min(axis=1))
+        r = p[:, None] - centre
+        dc = xp.sqrt(xp.sum(r * r, axis=-1)) - c[None, :, 2]
+        if obstacles.circle_mask is not None:
+            dc = xp.where(obstacles.circle_mask[None], dc, xp.inf)
+        d = xp.minimum(d, xp.min(dc, axis=1))
+    s = xp.asarray(obstacles.segments, dtype=f).reshape(-1, 4)
+    if s.shape[0]:
+        ds = segment_distance(p, s, xp)
+        if obstacles.segment_mask is not None:
+            ds = xp.where(obstacles.segment_mask[None], ds, xp.inf)
+        d = xp.minimum(d, xp.min(ds, axis=1))
     if obstacles.grid is not None:
+        if xp is not np:
+            raise NotImplementedError("a map grid in the traced safety filter")
         from legibot_jax.evaluation.metrics import _grid_distance
 
         d = np.minimum(d, _grid_distance(p, obstacles.grid))
-    return (d - float(radius)).reshape(shape)
+    return (d - radius).reshape(shape)
 
 
-def clamp_commands(cmd: np.ndarray, prev: np.ndarray, limits, dt: float) -> np.ndarray:
+def clamp_commands(cmd, prev, limits, dt: float, xp=np):
     """:func:`~legibot_jax.robot.controller.clamp_twist` on a batch: ``(..., 3)`` (vx, vy, ω) → clamped."""
     from legibot_jax.robot.controller import clamp_twist
 
-    cmd, prev = np.broadcast_arrays(np.asarray(cmd, np.float64), np.asarray(prev, np.float64))
-    return np.moveaxis(clamp_twist(np.moveaxis(cmd, -1, 0), np.moveaxis(prev, -1, 0), dt, limits), 0, -1)
+    f = np.float64 if xp is np else None
+    cmd, prev = xp.broadcast_arrays(xp.asarray(cmd, dtype=f), xp.asarray(prev, dtype=f))
+    return xp.moveaxis(clamp_twist(xp.moveaxis(cmd, -1, 0), xp.moveaxis(prev, -1, 0), dt, limits, xp), 0, -1)
 
 
-def integrate(xy: np.ndarray, yaw: np.ndarray, cmd: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def integrate(xy, yaw, cmd, dt: float, xp=np):
     """:func:`~legibot_jax.robot.base.integrate_twist` (the simulated base's integrator) on a batch.
 
     Args:
@@ -115,8 +152,8 @@ def integrate(xy: np.ndarray, yaw: np.ndarray, cmd: np.ndarray, dt: float) -> tu
     """
     from legibot_jax.robot.base import integrate_twist
 
-    xy1, yaw1 = integrate_twist(np.moveaxis(xy, -1, 0), yaw, np.moveaxis(cmd, -1, 0), dt)
-    return np.moveaxis(xy1, 0, -1), yaw1
+    xy1, yaw1 = integrate_twist(xp.moveaxis(xy, -1, 0), yaw, xp.moveaxis(cmd, -1, 0), dt, xp)
+    return xp.moveaxis(xy1, 0, -1), yaw1
 
 
 def braking_steps(limits, dt: float) -> int:
@@ -124,29 +161,60 @@ def braking_steps(limits, dt: float) -> int:
     return int(math.ceil(limits.max_speed / (limits.max_accel * dt))) + 1
 
 
-def stopping_rollout(xy, yaw: float, cmds: np.ndarray, limits, dt: float) -> np.ndarray:
-    """Positions of the robot executing each of ``cmds`` (``(K, 3)``, already clamped) for one step, then braking.
+def stopping_rollout(xy, yaw, cmds, limits, dt: float, xp=np):
+    r"""Positions of the robot executing each of ``cmds`` (``(K, 3)``, already clamped) for one step, then braking.
+
+    .. math:: u_0 = \text{cmd}_k,\quad u_{i+1} = \operatorname{clamp}(0;\ u_i),\quad
+        q_{i+1} = \operatorname{integrate}(q_i, u_i, dt),\quad i = 0 \ldots n
+
+    Array-generic: a Python loop for numpy, ``lax.scan`` over the same step for ``jax.numpy``.
 
     Returns:
         ``(K, n + 1, 2)`` positions at the end of each step, ``n = braking_steps(limits, dt)``.
     """
-    cmds = np.asarray(cmds, dtype=np.float64)
-    k = len(cmds)
-    pos = np.broadcast_to(np.asarray(xy, dtype=np.float64), (k, 2)).copy()
-    th = np.full(k, float(yaw))
-    out = []
-    cmd = cmds
-    zero = np.zeros_like(cmds)
-    for _ in range(braking_steps(limits, dt) + 1):
-        pos, th = integrate(pos, th, cmd, dt)
-        out.append(pos)
-        cmd = clamp_commands(zero, cmd, limits, dt)
-    return np.stack(out, axis=1)
+    f = np.float64 if xp is np else None
+    cmds = xp.asarray(cmds, dtype=f)
+    k = cmds.shape[0]
+    pos = xp.broadcast_to(xp.asarray(xy, dtype=cmds.dtype), (k, 2))
+    th = xp.broadcast_to(xp.asarray(yaw, dtype=cmds.dtype), (k,))
+    zero = xp.zeros_like(cmds)
+
+    def step(state):
+        pos, th, cmd = state
+        pos, th = integrate(pos, th, cmd, dt, xp)
+        return pos, th, clamp_commands(zero, cmd, limits, dt, xp)
+
+    n = braking_steps(limits, dt) + 1
+    if xp is np:
+        out, state = [], (pos, th, cmds)
+        for _ in range(n):
+            state = step(state)
+            out.append(state[0])
+        return np.stack(out, axis=1)
+    import jax
+
+    def body(state, _):
+        state = step(state)
+        return state, state[0]
+
+    _, out = jax.lax.scan(body, (pos, th, cmds), None, length=n)
+    return xp.moveaxis(out, 0, 1)
 
 
-def safe_command(xy, yaw: float, cmd, prev, obstacles: Obstacles, radius: float, limits, dt: float, *,
-                 margin: float = SAFETY_MARGIN, scales=SAFETY_SCALES) -> tuple[np.ndarray, float, float]:
-    """The fastest scaling of ``cmd`` after which the robot can still stop without contact.
+def safe_command(xy, yaw, cmd, prev, obstacles: Obstacles, radius: float, limits, dt: float, *,
+                 margin: float = SAFETY_MARGIN, scales=SAFETY_SCALES, xp=np):
+    r"""The fastest scaling of ``cmd`` after which the robot can still stop without contact.
+
+    Candidates :math:`u_k = \operatorname{clamp}((s_k v_x, s_k v_y, \omega);\ u_{prev})`; the one sent is
+
+    .. math:: k^* = \arg\max_k \{ s_k : \min_i c(q_i^{(k)}) \ge \min(\text{margin}, c_0) \},
+
+    else (none safe) :math:`\arg\max_k \min_i c(q_i^{(k)})`, with :math:`q^{(k)}` the
+    :func:`stopping_rollout` of :math:`u_k` and :math:`c_0` the clearance now.
+
+    Array-generic: with ``xp=jax.numpy`` it is traceable (every candidate is rolled out; the choice is
+    an ``argmax``), and differentiable in ``cmd`` and ``prev`` for a fixed choice. The numpy path
+    skips the rollouts when nothing is within reach (the same answer: scale 1).
 
     Args:
         xy: ``(2,)`` robot position now, m; yaw: rad.
@@ -158,37 +226,41 @@ def safe_command(xy, yaw: float, cmd, prev, obstacles: Obstacles, radius: float,
         dt: Control period, s.
         margin: Clearance to keep, m.
         scales: Candidate scales of the linear velocity, in any order.
+        xp: ``numpy`` (Python floats for scale and clearance) or ``jax.numpy`` (arrays).
 
     Returns:
         ``(command (3,), scale, worst clearance of its rollout)``: the command is already clamped to the
         limits; ``scale`` is 1.0 when the request passed unchanged (within the limits), else the scale
         chosen (-1.0 when no candidate was safe and the one with the most clearance was taken).
     """
-    xy = np.asarray(xy, dtype=np.float64)
-    cmd = np.asarray(cmd, dtype=np.float64)
-    prev = np.asarray(prev, dtype=np.float64)
-    sc = np.asarray(scales, dtype=np.float64)
-    req = np.stack([cmd[0] * sc, cmd[1] * sc, np.full_like(sc, cmd[2])], axis=1)
-    cands = clamp_commands(req, np.broadcast_to(prev, req.shape), limits, dt)
-    c0 = float(disc_clearance(xy, np.zeros(()), obstacles, radius))
-    need = min(margin, c0)
-    # Fast path: nothing within reach of any rollout (the robot travels at most max_speed per step).
-    n = braking_steps(limits, dt) + 1
-    reach = limits.max_speed * dt * n
-    cv = np.asarray(obstacles.circle_vel, dtype=np.float64).reshape(-1, 2)
-    people_reach = float(np.max(np.hypot(*cv.T))) * dt * n if len(cv) else 0.0
-    first = int(np.argmax(sc))
-    if c0 - reach - people_reach > margin:
-        return cands[first], 1.0, c0 - reach - people_reach
-    pos = stopping_rollout(xy, yaw, cands, limits, dt)
-    times = dt * np.arange(1, pos.shape[1] + 1)
-    worst = disc_clearance(pos, np.broadcast_to(times, pos.shape[:2]), obstacles, radius).min(axis=1)
+    f = np.float64 if xp is np else None
+    xy = xp.asarray(xy, dtype=f)
+    cmd = xp.asarray(cmd, dtype=f)
+    prev = xp.asarray(prev, dtype=f)
+    sc = xp.asarray(np.asarray(scales, np.float64), dtype=cmd.dtype)
+    req = xp.stack([cmd[0] * sc, cmd[1] * sc, xp.zeros_like(sc) + cmd[2]], axis=1)
+    cands = clamp_commands(req, xp.broadcast_to(prev, req.shape), limits, dt, xp)
+    c0 = disc_clearance(xy, xp.zeros(()), obstacles, radius, xp)
+    need = xp.minimum(margin, c0)
+    first = int(np.argmax(np.asarray(scales)))
+    if xp is np:
+        # Fast path: nothing within reach of any rollout (the robot travels at most max_speed per step).
+        n = braking_steps(limits, dt) + 1
+        reach = limits.max_speed * dt * n
+        cv = np.asarray(obstacles.circle_vel, dtype=np.float64).reshape(-1, 2)
+        people_reach = float(np.max(np.hypot(*cv.T))) * dt * n if len(cv) else 0.0
+        if c0 - reach - people_reach > margin:
+            return cands[first], 1.0, float(c0 - reach - people_reach)
+    pos = stopping_rollout(xy, yaw, cands, limits, dt, xp)
+    times = dt * xp.arange(1, pos.shape[1] + 1, dtype=pos.dtype)
+    worst = xp.min(disc_clearance(pos, xp.broadcast_to(times, pos.shape[:2]), obstacles, radius, xp), axis=1)
     ok = worst >= need - 1e-9
-    if np.any(ok):
-        i = int(np.argmax(np.where(ok, sc, -np.inf)))
-        return cands[i], float(sc[i]), float(worst[i])
-    i = int(np.argmax(worst))
-    return cands[i], -1.0, float(worst[i])
+    any_ok = xp.any(ok)
+    i = xp.where(any_ok, xp.argmax(xp.where(ok, sc, -xp.inf)), xp.argmax(worst))
+    scale = xp.where(any_ok, sc[i], -1.0)
+    if xp is np:
+        return cands[int(i)], float(scale), float(worst[int(i)])
+    return cands[i], scale, worst[i]
 
 
 class SafetyFilter:
