@@ -312,3 +312,36 @@ def test_default_beats_the_baseline_closed_loop_on_a_fixed_random_set_under_both
         base = np.array([score[s.name, "baseline", m] for s in scenes])
         assert np.all(leg >= base - 0.02), (m, leg, base)  # never less legible than the baseline
         assert leg.mean() > base.mean() + 0.03, (m, leg, base)  # and more legible on the set
+
+
+def test_closed_loop_planner_sees_every_seated_diner_only_with_observers_all():
+    """The stack's /observer carries O* only; with observers = "all" the planner node also takes every other
+    seated person on /humans (their head heading, O*'s FOV) as an observer, and never drops one."""
+    from legibot_jax.planner import LegibilityPlanner
+    from legibot_jax.sim.nodes import PlannerNode, WorldNode
+    from legibot_jax.stack import Bus
+    from legibot_jax.stack.messages import Odom
+
+    base = random_restaurant(2000, 5)  # 4 occupied tables, one diner each
+    for who, n in (("target", 1), ("all", len(base.observers))):
+        scn = dataclasses.replace(base, planner={**base.planner, "observers": who})
+        bus = Bus()
+        node = PlannerNode(scn, bus, LegibilityPlanner(scn.config), scn.weights)
+        WorldNode(scn, bus).tick(0.0)
+        bus.publish("/odom", Odom(0.0, scn.robot.xy.copy(), scn.robot.yaw, np.zeros(2), 0.0))
+        scene = node.scene_at(0.0)
+        obs = np.asarray(scene.observers)[np.asarray(scene.observer_mask)]
+        assert len(obs) == n
+        assert np.allclose(obs[0, :2], scn.observers[scn.target_observer_index].xy)  # O* first
+        if who == "all":
+            got = sorted(map(tuple, np.round(obs[:, :3], 6)))
+            want = sorted((round(o.xy[0], 6), round(o.xy[1], 6), round(math.remainder(o.heading, 2 * math.pi), 6))
+                          for o in scn.observers)
+            assert np.allclose(got, want, atol=1e-5)
+    small = dataclasses.replace(base, planner={**base.planner, "observers": "all", "max_observers": 2})
+    bus = Bus()
+    node = PlannerNode(small, bus, LegibilityPlanner(small.config), small.weights)
+    WorldNode(small, bus).tick(0.0)
+    bus.publish("/odom", Odom(0.0, small.robot.xy.copy(), small.robot.yaw, np.zeros(2), 0.0))
+    with pytest.raises(lj.CapacityError, match="observers"):
+        node.scene_at(0.0)

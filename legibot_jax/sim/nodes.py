@@ -66,7 +66,8 @@ class PlannerNode:
 
     The scene is the scenario's static map (walls, tables) and goals, plus:
     moving people from ``/humans`` as circles predicted at their velocity, O*
-    from ``/observer``, and the robot state from ``/odom``. A ``/target``
+    from ``/observer`` (with ``planner.observers = "all"`` also every other seated person on
+    ``/humans``, with their head heading and O*'s FOV), and the robot state from ``/odom``. A ``/target``
     message switches G*. Weights and target changes never recompile.
 
     Args:
@@ -155,8 +156,17 @@ class PlannerNode:
         circles = np.array([[*m[0], r] for m in moving]).reshape(-1, 3)
         cvel = np.array([m[1] for m in moving]).reshape(-1, 2)
         if obs is not None:
-            observers = np.array([[obs.xy[0], obs.xy[1], obs.heading, obs.fov]])
+            observers = [[obs.xy[0], obs.xy[1], obs.heading, obs.fov]]
             t_obs = 0
+            if cfg.observers == "all":  # every other seated person on /humans watches too: head heading, O*'s FOV
+                for xy, h in zip(humans.xy, humans.heading):
+                    near_static = len(seated) and np.min(np.hypot(*(seated[:, :2] - xy).T)) < 0.3
+                    if near_static and np.hypot(*(xy - obs.xy)) > 0.3:
+                        observers.append([xy[0], xy[1], h, obs.fov])
+                if len(observers) > cfg.max_observers:
+                    raise CapacityError("observers", f"at most {cfg.max_observers} diners watching with "
+                                        "planner.observers = \"all\" (raise planner.max_observers)", len(observers))
+            observers = np.array(observers)
         else:
             observers, t_obs = None, -1
         if self.origin is None:
