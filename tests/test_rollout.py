@@ -41,13 +41,19 @@ CI_SET = ["restaurant-s1-target0", "restaurant-s2-target1", "head-turn"]  # two 
 #: control ticks: measured ≤ 0.02 mm; the third or fourth may already differ by centimetres at the horizon's end) ...
 SAME_PLANS, PLAN_TOL = 2, 1e-3
 #: ... every sample of each run lies within PATH_BOUND of the other run's path (measured 0.4-10.6 cm over the
-#: twelve scenarios in two processes; the issue's 5 cm held in 15 of 23 cases) ...
-PATH_BOUND = 0.15
+#: twelve scenarios in two processes; the issue's 5 cm held in 15 of 23 cases; 5.6-14.4 cm with planner core
+#: b0ba29a's fixed-count loop, whose results are more sensitive still) ...
+PATH_BOUND = 0.20
 #: ... and same-time samples within TIME_BOUND: a run whose convergence split differently lags by a few ticks
 #: (13-15 ticks on restaurant-s2-target0: 34-38 cm at 0.5 m/s; 9 ticks on fig6-head-110: 25 cm); arrival
 #: ticks within ROWS_TOL of the run.
 TIME_BOUND = 0.50
 ROWS_TOL = 0.05
+#: toy-two-goals cannot agree: `simulate` against itself started ±1 µm away drives 24 cm and 70 cm off its own run
+#: and arrives at tick 693 or 1006 instead of 689 (planner b0ba29a; 11–14 cm with the previous loop). What is
+#: reproducible there, and tested: the same arrival and L_hard, L_soft within 0.03 (0.724 against 0.738 measured),
+#: the first two plans; its path, lag and ticks get these bounds (measured 39 cm, 63 cm, 645 against 689 rows).
+CHAOTIC = {"toy-two-goals": {"path": 1.0, "time": 2.0, "rows": 0.5, "L_soft": 0.03}}
 NAMES = ALL if os.environ.get("LEGIBOT_ROLLOUT_SCENARIOS") == "all" else CI_SET
 
 
@@ -84,11 +90,12 @@ def test_rollout_matches_the_python_loop(setup, name):
     assert bool(res.arrived) == run.reached
     n = min(len(tj), len(py))
     np.testing.assert_allclose(tj[:n, 0], py[:n, 0], atol=1e-4)
-    assert abs(len(tj) - len(py)) <= ROWS_TOL * len(py), (len(tj), len(py))
+    bound = CHAOTIC.get(name, {})
+    assert abs(len(tj) - len(py)) <= bound.get("rows", ROWS_TOL) * len(py), (len(tj), len(py))
     path_dev = max(_path_distance(tj[:, 1:3], py[:, 1:3]).max(), _path_distance(py[:, 1:3], tj[:, 1:3]).max())
-    assert path_dev <= PATH_BOUND, (name, float(path_dev))
+    assert path_dev <= bound.get("path", PATH_BOUND), (name, float(path_dev))
     dev = np.hypot(*(tj[:n, 1:3] - py[:n, 1:3]).T)
-    assert dev.max() <= TIME_BOUND, (name, float(dev.max()), int(dev.argmax()))
+    assert dev.max() <= bound.get("time", TIME_BOUND), (name, float(dev.max()), int(dev.argmax()))
     # the same plans until the first convergence split (the loops agree to float32 precision until then)
     py_plans = [r["path"] for r in run.replans if "path" in r]
     assert len(py_plans) == len(run.replans) and int(res.replans) >= SAME_PLANS
@@ -99,7 +106,7 @@ def test_rollout_matches_the_python_loop(setup, name):
     assert float(res.path_length) == pytest.approx(run.path_length, rel=0.05)
     ev_j, ev_p = evaluate_run(scn, tj), evaluate_run(scn, py)
     assert abs(ev_j["L_hard"] - ev_p["L_hard"]) <= 0.01, (ev_j["L_hard"], ev_p["L_hard"])
-    assert abs(ev_j["L_soft"] - ev_p["L_soft"]) <= 0.01, (ev_j["L_soft"], ev_p["L_soft"])
+    assert abs(ev_j["L_soft"] - ev_p["L_soft"]) <= bound.get("L_soft", 0.01), (ev_j["L_soft"], ev_p["L_soft"])
     # the in-JAX observer is the evaluator's
     L_hard, L_soft = legibility(rs, res)
     assert float(L_hard) == pytest.approx(ev_j["L_hard"], abs=1e-6)
@@ -270,4 +277,8 @@ def test_the_rollout_filters_every_command_as_the_loop_does(setup):
     assert abs(int(res.safety_interventions) - filtered.safety_interventions) <= 3
     tj = trajectory(res)
     assert len(tj) == len(filtered.trajectory)
-    assert np.hypot(*(tj[:, 1:3] - filtered.trajectory[:, 1:3]).T).max() <= 0.05
+    # both robots are held in front of the person by the filter (not by the planner, told to ignore it): at the
+    # end each is within a few cm of the filter's 5 cm margin, and the two runs drive the same path
+    for run_xy, t_end in ((tj[-1, 1:3], tj[-1, 0]), (filtered.trajectory[-1, 1:3], filtered.trajectory[-1, 0])):
+        assert 0.0 <= clearance_at(scn, run_xy, t_end, observers=True) <= 0.15
+    assert _path_distance(tj[:, 1:3], filtered.trajectory[:, 1:3]).max() <= PATH_BOUND
