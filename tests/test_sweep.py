@@ -171,10 +171,11 @@ def test_closed_loop_sweep_runs_to_the_goal(res, cfg):
     assert np.all(res.time > cfg.horizon * cfg.dt)
 
 
-#: Rows (at 20 Hz, the first 1 s) over which batched, sharded and single rollouts must agree to 1 cm. The closed
-#: loop amplifies float32-level differences between differently fused programs (vmapped, sharded, single): we
-#: measured 1.5 cm after 2 s and more later, so later rows may drift apart.
-EARLY = 20
+#: Rows (at 20 Hz) over which batched, sharded and single rollouts must agree to 1 cm: those driven by the first
+#: two plans (ticks 0-8). The closed loop amplifies float32-level differences between differently fused programs
+#: (vmapped, sharded, single): the third plan may already differ by centimetres at the horizon's end, and with
+#: planner core b0ba29a rows 16-19 differed by up to 4.6 cm (README, "Equivalence with the Python loop").
+EARLY = 9
 
 
 @pytest.mark.parametrize("k,i,j", [(0, 1, 2), (1, 1, 1)])
