@@ -52,6 +52,7 @@ def _cold(cache: str | None) -> tuple[float, float]:
 
 def _latency(planner, scene, weights, n=60):
     prev = jax.block_until_ready(planner.plan(scene, weights))
+    scene = scene._replace(robot_vel=(prev.path[1] - prev.path[0]) / planner.config.dt)  # moving: not stalled
     ts = []
     for _ in range(n):
         t0 = time.perf_counter()
@@ -81,7 +82,7 @@ def _walls_scene(n_walls: int):
     a[:, 1] = np.where(np.abs(a[:, 1]) < 2.5, a[:, 1] + np.sign(a[:, 1] + 1e-9) * 2.5, a[:, 1])
     b = a + rng.normal(0, 0.4, a.shape)
     segs = np.concatenate([room, np.c_[a, b]])[:n_walls] if n_walls else np.zeros((0, 4))
-    return dataclasses.replace(scn, segments=segs, planner={"max_segments": 256})
+    return dataclasses.replace(scn, segments=segs, planner={"max_segments": 512})
 
 
 def _split(cfg, scene, weights) -> tuple[float, float, float]:
@@ -98,9 +99,32 @@ def _split(cfg, scene, weights) -> tuple[float, float, float]:
     return t1_ - t0, t2 - t1_, time.perf_counter() - t2
 
 
+class _Legacy:
+    """The previous core's warm replan: no per-lane warm starts (one extra lane holds the shifted previous
+    path; the other starts are fresh), per-lane ``while_loop`` convergence, 80 warm iterations."""
+
+    def __init__(self, cfg):
+        self.config = cfg.replace(loop="while", warm_iters=80)
+        t1 = cfg.horizon + 1
+        self._cold = (jnp.zeros((t1, 2)), jnp.zeros((cfg.max_goals, t1, 2)), jnp.asarray(False), jnp.asarray(0.0))
+
+    def plan(self, scene, weights, warm_start=None, elapsed=0.0):
+        if warm_start is None:
+            return plan_step(scene, weights, *self._cold, config=self.config)
+        return plan_step(scene, weights, warm_start.path, warm_start.expected_paths, jnp.asarray(True),
+                         jnp.asarray(elapsed, jnp.float32), config=self.config)
+
+
 def _interleaved(planners: dict, scene, weights, rounds: int = 30) -> dict:
-    """Warm-replan latency of several planners on one scene, interleaved round by round: name → (median ms, p95 ms, iters)."""
+    """Warm-replan latency of several planners on one scene, interleaved round by round: name → (median ms, p95 ms, iters).
+
+    The robot moves at the first plan's initial velocity (a robot at rest short of its goal has stalled and
+    gets a cold replan, :func:`legibot_jax.optimize.stalled`).
+    """
     prev = {k: jax.block_until_ready(p.plan(scene, weights)) for k, p in planners.items()}
+    first = next(iter(prev.values()))
+    dt = next(iter(planners.values())).config.dt
+    scene = scene._replace(robot_vel=(first.path[1] - first.path[0]) / dt)
     ts = {k: [] for k in planners}
     its = {k: [] for k in planners}
     for _ in range(rounds):
@@ -112,44 +136,79 @@ def _interleaved(planners: dict, scene, weights, rounds: int = 30) -> dict:
     return {k: (np.median(ts[k]) * 1e3, np.percentile(ts[k], 95) * 1e3, float(np.median(its[k]))) for k in planners}
 
 
-def old_config(cfg):
-    """The previous default: Adam, 80 iterations cold and warm."""
-    return cfg.replace(optimizer="adam", task_iters=80, legible_iters=80, warm_iters=80)
+BEFORE = "before: previous core (while, 80 warm iterations, one warm lane)"
 
 
 def goals_rows(quick: bool = False) -> list[dict]:
-    """Issue 11's goals table: warm replans (before/after pair in one process), walls flatness, split, levers."""
+    """Issue 11's goals table: warm replans (before/after pair in one process, interleaved), the levers, walls
+    flatness, the trace / lower / compile split."""
     rows = []
-    scn = lj.load_scenario("restaurant-s1-target0")
-    cfg = scn.config
-    variants = {"default (adam, while)": cfg, "adam, scan": cfg.replace(loop="scan"),
-                "newton, while": cfg.replace(optimizer="newton"), "newton, scan": cfg.replace(optimizer="newton", loop="scan")}
-    if quick:
-        variants = {k: v for k, v in variants.items() if "scan" not in k}
-    res = _interleaved({k: lj.LegibilityPlanner(c) for k, c in variants.items()}, scn.build_scene(cfg), scn.weights,
-                       rounds=10 if quick else 30)
-    for k, (med, p95, it) in res.items():
-        rows.append({"benchmark": f"warm replan, restaurant-s1, w=20, {k}", "value": med, "unit": "ms",
-                     "note": f"p95 {p95:.1f} ms, {it:.0f} iterations (goal: median ≤ 2 ms, p95 ≤ 4 ms)"})
-    toy = lj.load_scenario("toy-two-goals")
-    res = _interleaved({"default": lj.LegibilityPlanner(toy.config)}, toy.scene, toy.weights, rounds=10 if quick else 30)
-    med, p95, it = res["default"]
-    rows.append({"benchmark": "warm replan, toy-two-goals", "value": med, "unit": "ms",
-                 "note": f"p95 {p95:.1f} ms, {it:.0f} iterations (goal ≤ 1 ms)"})
-    walls = {n: _walls_scene(n) for n in (0, 25, 100, 256)}  # 256: planner.max_segments maximum (issue 14)
-    wcfg = walls[256].config  # one grid shape holds every wall count: one compiled program
+    rounds = 10 if quick else 30
+    for name in ("restaurant-s1-target0", "toy-two-goals"):
+        scn = lj.load_scenario(name)
+        cfg = scn.config
+        variants = {BEFORE: _Legacy(cfg), "after: default": lj.LegibilityPlanner(cfg)}
+        if not quick and name.startswith("restaurant"):
+            variants.update({
+                "lever: warm_start=lanes (every lane from its own previous result)": lj.LegibilityPlanner(cfg.replace(warm_start="lanes")),
+                "lever: default but warm_iters=80 (no iteration cut)": lj.LegibilityPlanner(cfg.replace(warm_iters=80)),
+                "lever: default but loop=while": lj.LegibilityPlanner(cfg.replace(loop="while")),
+                "lever: default but loop=scan": lj.LegibilityPlanner(cfg.replace(loop="scan")),
+                "reference: optimizer=newton": lj.LegibilityPlanner(cfg.replace(optimizer="newton")),
+            })
+        res = _interleaved(variants, scn.build_scene(cfg), scn.weights, rounds=rounds)
+        goal = "median ≤ 2 ms, p95 ≤ 4 ms" if name.startswith("restaurant") else "≤ 1 ms"
+        for k, (med, p95, it) in res.items():
+            rows.append({"benchmark": f"warm replan, {name}, w=20, {k}", "value": med, "unit": "ms",
+                         "note": f"p95 {p95:.1f} ms, {it:.0f} iterations per optimisation; "
+                                 f"×{res[BEFORE][0] / med:.1f} faster than before (goal: {goal})"})
+    walls = {n: _walls_scene(n) for n in (0, 25, 100, 400)}
+    wcfg = walls[400].config  # one grid shape holds every wall count: one compiled program
     planner = lj.LegibilityPlanner(wcfg)
     lat = {}
     for n, s in walls.items():
-        lat[n] = _interleaved({"p": planner}, s.build_scene(wcfg), s.weights, rounds=10 if quick else 30)["p"]
+        lat[n] = _interleaved({"p": planner}, s.build_scene(wcfg), s.weights, rounds=rounds)["p"]
     for n, (med, p95, it) in lat.items():
         rows.append({"benchmark": f"warm replan, {n} wall segments", "value": med, "unit": "ms",
-                     "note": f"p95 {p95:.1f} ms; ×{med / lat[0][0]:.2f} of 0 walls (goal: ≤ 1.2× at 400; 256 is the maximum)"})
-    for name, c in (("default", cfg), ("newton", cfg.replace(optimizer="newton"))):
+                     "note": f"p95 {p95:.1f} ms; ×{med / lat[0][0]:.2f} of 0 walls (goal: ≤ 1.2× at 400)"})
+    scn = lj.load_scenario("restaurant-s1-target0")
+    cfg = scn.config
+    for name, c in (("default", cfg), ("before (loop=while)", cfg.replace(loop="while"))):
         tr, lo, co = _split(c, scn.build_scene(cfg), scn.weights)
         rows.append({"benchmark": f"plan_step trace / lower / compile, {name}", "value": tr + lo + co, "unit": "s",
                      "note": f"trace {tr:.2f} s, lower {lo:.2f} s, compile {co:.2f} s"})
     return rows
+
+
+def batched_rows(scn, n: int = 256) -> list[dict]:
+    """Plans per second of ``jax.vmap`` over ``n`` (λ_sim, λ_fov) pairs from cold starts, before and after
+    (alternated, best of 3 each)."""
+    cfg = scn.config
+    t1 = cfg.horizon + 1
+    wp, we = jnp.zeros((t1, 2)), jnp.zeros((cfg.max_goals, t1, 2))
+    side = int(round(n ** 0.5))
+    grid = jnp.stack(jnp.meshgrid(jnp.linspace(0.0, 60.0, side), jnp.linspace(0.0, 20.0, side)), -1).reshape(-1, 2)
+    base = scn.weights
+
+    def make(c):
+        @jax.jit
+        def batched(scene, lam):
+            ws = jax.vmap(lambda l: base._replace(lambda_sim=l[0], lambda_fov=l[1]))(lam)
+            return jax.vmap(lambda w: plan_step(scene, w, wp, we, jnp.asarray(False), jnp.asarray(0.0), config=c))(ws)
+        return batched
+
+    fns = {BEFORE: make(cfg.replace(loop="while")), "after: default": make(cfg)}
+    best = {k: np.inf for k in fns}
+    for k, f in fns.items():
+        jax.block_until_ready(f(scn.scene, grid))
+    for _ in range(3):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(scn.scene, grid))
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return [{"benchmark": f"batched plans/s, vmap over {grid.shape[0]} (λ_sim, λ_fov), {k}", "value": grid.shape[0] / t,
+             "unit": "plans/s", "note": f"cold starts ({cfg.task_iters} + {cfg.legible_iters} iterations), w=20 "
+                                        "(goal ≥ 2,000)"} for k, t in best.items()]
 
 
 def run(quick: bool = False) -> list[dict]:
@@ -172,38 +231,13 @@ def run(quick: bool = False) -> list[dict]:
         med, p95 = _latency(p, scn.build_scene(cfg), scn.weights)
         rows.append({"benchmark": f"warm replan, restaurant-s1, w={w}", "value": med, "unit": "ms",
                      "note": f"p95 {p95:.1f} ms"})
-    cfg = scn.config.replace(warm_iters=25)
-    med, p95 = _latency(lj.LegibilityPlanner(cfg), scn.scene, scn.weights)
-    rows.append({"benchmark": "warm replan, restaurant-s1, w=20, warm_iters=25", "value": med, "unit": "ms",
-                 "note": f"p95 {p95:.1f} ms (faster, but the closed loop can wander)"})
     for g in (2, 4, 8):
         s = _goals_scene(g)
         p = lj.LegibilityPlanner(s.config)
         med, p95 = _latency(p, s.scene, s.weights)
         rows.append({"benchmark": f"warm replan, {g} goals (capacity {s.config.max_goals})", "value": med,
                      "unit": "ms", "note": f"p95 {p95:.1f} ms"})
-    cfg = scn.config
-    t1 = cfg.horizon + 1
-    wp, we = jnp.zeros((t1, 2)), jnp.zeros((cfg.max_goals, t1, 2))
-    n = 256
-    ls = jnp.linspace(0.0, 60.0, 16)
-    lf = jnp.linspace(0.0, 20.0, 16)
-    grid = jnp.stack(jnp.meshgrid(ls, lf), -1).reshape(-1, 2)
-    base = scn.weights
-
-    @jax.jit
-    def batched(scene, lam):
-        ws = jax.vmap(lambda l: base._replace(lambda_sim=l[0], lambda_fov=l[1]))(lam)
-        return jax.vmap(lambda w: plan_step(scene, w, wp, we, jnp.asarray(False), jnp.asarray(0.0), config=cfg))(ws)
-
-    jax.block_until_ready(batched(scn.scene, grid))
-    t0 = time.perf_counter()
-    reps = 2
-    for _ in range(reps):
-        jax.block_until_ready(batched(scn.scene, grid))
-    rate = reps * n / (time.perf_counter() - t0)
-    rows.append({"benchmark": "batched plans/s, vmap over 256 (λ_sim, λ_fov)", "value": rate, "unit": "plans/s",
-                 "note": "cold starts, w=20"})
+    rows += batched_rows(scn)
     for r in rows:
         r["device"] = dev
     return rows

@@ -532,6 +532,27 @@ def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config
                 iterations=its[best], start=best.astype(jnp.int32), candidates=lanes)
 
 
+#: A robot slower than this, m/s, farther than ``arrive_distance + STALL_DISTANCE`` from G*, has stalled.
+STALL_SPEED = 0.1
+#: m; see :data:`STALL_SPEED`.
+STALL_DISTANCE = 0.1
+
+
+def stalled(scene: Scene) -> jax.Array:
+    r"""Whether the robot has stalled short of its goal: :math:`\lVert v\rVert <` ``STALL_SPEED`` and
+    :math:`d(x, G^*) > d_{arrive} +` ``STALL_DISTANCE``.
+
+    A warm replan only tracks the local optimum of each lane. Where they all lead into a dead end (a gap
+    between tables that the clearance closes near the goal), the robot slows to a halt; :func:`plan_step`
+    then replans cold, from fresh starts with the full iteration counts, once per replan until it moves.
+
+    Returns:
+        ``()`` bool.
+    """
+    far = safe_norm(scene.robot_xy - scene.goals[scene.target]) > scene.arrive_distance + STALL_DISTANCE
+    return (safe_norm(scene.robot_vel) < STALL_SPEED) & far
+
+
 @partial(jax.jit, static_argnames=("config",))
 def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expected: jax.Array,
               has_warm: jax.Array, elapsed: jax.Array, warm_candidates: jax.Array | None = None,
@@ -542,8 +563,9 @@ def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expecte
     and legible) at Adam step size ``config.warm_learning_rate`` instead of the cold
     ``task_iters`` / ``legible_iters`` at ``learning_rate``: every expected path starts from its own
     previous solution, and with ``warm_candidates`` every legible lane from its own previous result
-    (duplicates reseeded, :func:`reseed_duplicates`), shifted by ``elapsed``. The counts are traced
-    values, so warm and cold steps share one compiled program.
+    (``config.warm_start == "lanes"``; duplicates reseeded, :func:`reseed_duplicates`), shifted by ``elapsed``. The counts are traced
+    values, so warm and cold steps share one compiled program. A robot that has :func:`stalled` short
+    of its goal gets a cold step even when ``has_warm``.
 
     Args:
         scene: Scene (robot at its current state).
@@ -552,8 +574,9 @@ def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expecte
         warm_expected: ``(G, w+1, 2)`` the previous plan's expected paths.
         has_warm: ``()`` bool.
         elapsed: ``()`` seconds since the previous plan was made (the shift).
-        warm_candidates: ``(n_starts, w+1, 2)`` the previous plan's lanes (``Plan.candidates``), or
-            None: then the legible step adds the shifted ``warm_path`` as one extra lane to fresh starts.
+        warm_candidates: ``(n_starts, w+1, 2)`` the previous plan's lanes (``Plan.candidates``), used with
+            ``config.warm_start == "lanes"``; otherwise (or None) the legible step adds the shifted
+            ``warm_path`` as one extra lane to fresh starts.
         warm_start: ``()`` int32 the previous plan's ``start`` (with ``warm_candidates``).
         config: Static config.
 
@@ -564,13 +587,14 @@ def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expecte
     steps = elapsed / config.dt
     straight = straight_paths(scene, weights, config)
     shift = jax.vmap(lambda p: shift_path(p, steps, scene.robot_xy))
+    has_warm = has_warm & ~stalled(scene)  # a stalled robot gets a cold replan: fresh starts, full iterations
     init_exp = jnp.where(has_warm, shift(warm_expected), straight)
     task_cap = jnp.where(has_warm, min(config.warm_iters, config.task_iters), config.task_iters)
     legible_cap = jnp.where(has_warm, min(config.warm_iters, config.legible_iters), config.legible_iters)
     lr = jnp.where(has_warm, config.warm_learning_rate, config.learning_rate)
     expected, exp_status = predict_expected_paths(scene, weights, config, init_exp, iters=task_cap,
                                                   learning_rate=lr)
-    if warm_candidates is None:
+    if warm_candidates is None or config.warm_start == "path":
         warm = jnp.where(has_warm, shift_path(warm_path, steps, scene.robot_xy), expected[scene.target])
         plan = optimize_legible(scene, weights, expected, config, warm_path=warm, iters=legible_cap,
                                 warm_lane=jnp.where(has_warm, config.n_starts, -1), learning_rate=lr)

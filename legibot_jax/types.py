@@ -197,8 +197,10 @@ def make_weights(**overrides: float) -> Weights:
 
 
 #: Iteration counts (task_iters, legible_iters, warm_iters) of each optimiser when the config leaves them None.
-#: Newton needs ~15–20 iterations where Adam needs ~80, each ~5 gradients' worth (README, Benchmarks).
-DEFAULT_ITERS = {"adam": (80, 80, 80), "lbfgs": (80, 80, 80), "newton": (20, 20, 12)}
+#: Adam's warm replans start every lane (and every expected path) from its own previous solution, so 24
+#: iterations track the moving optimum where a cold plan needs 80 (README, Benchmarks: planner core v3).
+#: Newton needs ~15–20 iterations where Adam needs ~80, each ~5 gradients' worth.
+DEFAULT_ITERS = {"adam": (80, 80, 24), "lbfgs": (80, 80, 80), "newton": (20, 20, 12)}
 
 #: Values of ``PlannerConfig.sim_form``: the C_Sim the planner optimises (README, Parameters).
 SIM_FORMS = ("default", "paper", "belief")
@@ -217,7 +219,7 @@ PLANNER_MAXIMA = dict(
     max_goals=16,
     max_observers=16,
     max_circles=128,
-    max_segments=256,
+    max_segments=1024,
 )
 #: Largest distance grid, cells (``planner.grid_shape`` H × W; 4·10⁶ float32 cells are 16 MB).
 MAX_GRID_CELLS = 4_000_000
@@ -242,6 +244,11 @@ class PlannerConfig:
         learning_rate: Adam's initial step size, m (it decays to 5 % over the iterations).
         warm_learning_rate: Adam's initial step size in warm-started replans, m: the shifted previous
             solution is close, so the first steps need not be as large.
+        warm_start: How a warm replan starts its legible lanes: "path" (default: fresh starts plus one lane
+            holding the previous path, shifted) or "lanes" (every lane from its own previous result,
+            ``Plan.candidates``; duplicates reseeded). "lanes" converges in fewer iterations but loses the
+            fresh starts' spread: in 2 of 50 random restaurants (tests/test_loop.py) it led the robot into a
+            gap the safety filter then refused, so it is not the default.
         tol: Convergence threshold on the largest waypoint update, m.
         n_starts: Number of starts for the legible optimiser (odd: the target's path ± offsets).
         start_offset: Lateral offset between starts at mid-horizon, m.
@@ -280,6 +287,7 @@ class PlannerConfig:
     loop: str = "fixed"
     learning_rate: float = 0.05
     warm_learning_rate: float = 0.05
+    warm_start: str = "path"
     tol: float = 1e-3
     n_starts: int = 5
     start_offset: float = 0.5
@@ -309,6 +317,8 @@ class PlannerConfig:
         for name, default in zip(("task_iters", "legible_iters", "warm_iters"), DEFAULT_ITERS[self.optimizer]):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, default)
+        if self.warm_start not in ("path", "lanes"):
+            raise InputError("planner.warm_start", '"path" or "lanes"', self.warm_start)
         if self.loop not in ("fixed", "while", "scan"):
             raise InputError("planner.loop", '"fixed", "while" or "scan"', self.loop)
 
