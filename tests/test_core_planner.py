@@ -217,7 +217,25 @@ def test_warm_iteration_cap_bounds_warm_replans_only():
     scn = lj.load_scenario("fig1-two-goals")
     p = lj.LegibilityPlanner(scn.config.replace(warm_iters=5, tol=1e-9))
     cold = p.plan(scn.scene, scn.weights)
-    warm = p.plan(scn.scene, scn.weights, warm_start=cold, elapsed=0.2)
+    moving = scn.scene._replace(robot_vel=(cold.path[1] - cold.path[0]) / p.config.dt)
+    warm = p.plan(moving, scn.weights, warm_start=cold, elapsed=0.2)
     assert int(cold.iterations) > 5
     assert int(warm.iterations) <= 5
     assert np.all(np.isfinite(np.asarray(warm.path)))
+
+
+def test_a_stalled_robot_gets_a_cold_replan():
+    """At rest, short of the goal: the warm start is ignored and the full cold count runs (optimize.stalled)."""
+    from legibot_jax.optimize import stalled
+
+    scn = lj.load_scenario("fig1-two-goals")
+    p = lj.LegibilityPlanner(scn.config.replace(warm_iters=5, tol=1e-9))
+    cold = p.plan(scn.scene, scn.weights)
+    assert bool(stalled(scn.scene))  # at rest, far from G*
+    again = p.plan(scn.scene, scn.weights, warm_start=cold, elapsed=0.2)
+    assert int(again.iterations) == int(cold.iterations) > 5
+    g = scn.scene.goals[scn.scene.target]
+    arrived = scn.scene._replace(robot_xy=g + jnp.array([0.0, 0.5 * float(scn.scene.arrive_distance)]))
+    assert not bool(stalled(arrived))  # at rest inside the arrival radius: done, not stalled
+    moving = scn.scene._replace(robot_vel=jnp.array([0.3, 0.0]))
+    assert not bool(stalled(moving))
