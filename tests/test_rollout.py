@@ -267,7 +267,8 @@ def test_the_rollout_filters_every_command_as_the_loop_does(setup):
     scn = dataclasses.replace(base, observers=(*base.observers, Observer("standing", np.array([0.35, 1.0]), 0.0)))
     cfg = cfgs["head-turn"]  # the same compiled rollout as head-turn's (an observer is no static obstacle)
     assert RolloutConfig(scn.config, record_plans=True) == cfg and cfg.safety
-    w = scn.weights._replace(obstacle=jnp.float32(0.0), lambda_sim=jnp.float32(0.0), lambda_fov=jnp.float32(0.0))
+    w = scn.weights._replace(obstacle=jnp.float32(0.0), approach=jnp.float32(0.0), lambda_sim=jnp.float32(0.0),
+                             lambda_fov=jnp.float32(0.0))  # blind to people: a stalled cold replan (optimize.stalled) finds no way round
     unfiltered = _python_run(scn, weights=w, safety=False, max_time=10.0)
     assert unfiltered.collisions > 0
     filtered = _python_run(scn, weights=w, max_time=10.0)
