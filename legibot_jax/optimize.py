@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from legibot_jax import costs
+from legibot_jax import costs, registry
 from legibot_jax.geometry import safe_norm
 from legibot_jax.types import Plan, PlannerConfig, Scene, Status, Weights
 
@@ -610,6 +610,6 @@ def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expecte
 
 
 def baseline_weights(weights: Weights) -> Weights:
-    """The baseline planner: the same pipeline with λ_sim = λ_fov = 0."""
-    z = jnp.zeros_like(weights.lambda_sim)
-    return weights._replace(lambda_sim=z, lambda_fov=z)
+    """The baseline planner: the same pipeline with every legibility λ set to 0 (λ_sim = λ_fov = 0 and any
+    registered legibility term's, :func:`legibot_jax.registry.baseline`)."""
+    return registry.baseline(weights)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -42,9 +43,11 @@ class LegibilityPlanner:
         want = {"goals": (c.max_goals, 2), "observers": (c.max_observers, 4), "circles": (c.max_circles, 3),
                 "grid_sdf": tuple(c.grid_shape)}
         for name, shape in want.items():
-            got = tuple(getattr(scene, name).shape)
-            if got != shape:
-                raise InputError(f"scene.{name}", f"shape {shape} (the planner's capacity)", got)
+            try:
+                chex.assert_shape(getattr(scene, name), shape)
+            except AssertionError:
+                raise InputError(f"scene.{name}", f"shape {shape} (the planner's capacity)",
+                                 tuple(getattr(scene, name).shape)) from None
 
     def plan(self, scene: Scene, weights: Weights, warm_start: Plan | None = None,
              elapsed: float | None = None, *, baseline: bool = False) -> Plan:

@@ -49,6 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from legibot_jax.errors import CapacityError, InputError
+from legibot_jax.geometry import wrap_angle
 from legibot_jax.optimize import plan_step
 from legibot_jax.robot.base import integrate_twist
 from legibot_jax.robot.controller import TrajectoryController, clamp_twist, follow
@@ -600,7 +601,7 @@ def legibility(rs: RolloutScene, result: RolloutResult, beta: float = 1.0, margi
     d = xy - o[:2]
     bearing = jnp.arctan2(d[:, 1], d[:, 0] + jnp.where(jnp.abs(d[:, 0]) + jnp.abs(d[:, 1]) > 0, 0.0, 1.0))
     heading = jax.vmap(lambda t: observer_heading(rs, t))(traj[:, 0])
-    dev = jnp.abs(jnp.arctan2(jnp.sin(bearing - heading), jnp.cos(bearing - heading)))
+    dev = jnp.abs(wrap_angle(bearing - heading))
     at_eye = jnp.sum(d * d, -1) < 1e-18
     vis = ((dev <= 0.5 * o[3] + 1e-6) | at_eye) & (idx < n)
     last = jax.lax.cummax(jnp.where(vis, idx, -1))

@@ -191,6 +191,7 @@ assert lj.DEFAULT_WEIGHTS["lambda_toy"] == 0.5 and lj.types.WEIGHT_RANGES["lambd
 assert registry.legibility_weight_names() == ("lambda_sim", "lambda_fov", "lambda_toy"), "legibility weights"
 b = registry.baseline(w._replace(lambda_toy=jnp.float32(3.0)))
 assert float(b.lambda_toy) == 0.0 and float(b.lambda_sim) == 0.0 and float(b.goal) == 1.0, "baseline"
+assert float(lj.baseline_weights(w._replace(lambda_toy=jnp.float32(3.0))).lambda_toy) == 0.0, "optimize.baseline_weights"
 
 scn = lj.load_scenario(toml)  # [planner] lambda_toy = 2.0 is a key it accepts
 assert float(scn.weights.lambda_toy) == 2.0, "TOML key"
