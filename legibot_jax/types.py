@@ -378,8 +378,9 @@ class Plan(NamedTuple):
         status: ``()`` int32 :class:`Status`.
         iterations: ``()`` int32 iterations used by the chosen start.
         start: ``()`` int32 index of the start that won.
-        candidates: ``(n_starts, w+1, 2)`` every start lane's optimised path (``candidates[start]`` is
-            ``path``): the next replan warm-starts each lane from its own (None for hand-made plans).
+        candidates: ``(n_starts, w+1, 2)`` every start lane's optimised path: with ``warm_start = "lanes"``
+            the next replan warm-starts each lane from its own, and ``candidates[start]`` is ``path``; with
+            ``"path"`` the extra warm lane (``start == n_starts``) is not among them. None for hand-made plans.
     """
 
     path: jax.Array
