@@ -10,26 +10,24 @@ import argparse
 import math
 
 
-def positive_int(s: str) -> int:
-    """An integer ≥ 1."""
+def _int_at_least(s: str, low: int, what: str) -> int:
     try:
         v = int(s)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {s!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {s!r}")
+        raise argparse.ArgumentTypeError(f"expected {what}, got {s!r}") from None
+    if v < low:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {s!r}")
     return v
+
+
+def positive_int(s: str) -> int:
+    """An integer ≥ 1."""
+    return _int_at_least(s, 1, "a positive integer")
 
 
 def non_negative_int(s: str) -> int:
     """An integer ≥ 0."""
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {s!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {s!r}")
-    return v
+    return _int_at_least(s, 0, "a non-negative integer")
 
 
 def finite_float(s: str) -> float:
