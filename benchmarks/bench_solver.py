@@ -1,9 +1,17 @@
-"""Solver comparison on fuzzed scenes: iterations and final C_LA of Adam (80 iterations) against damped Newton.
+"""Solver comparison on fuzzed scenes: iterations and final C_LA of the old core's cold plan against the current one.
 
-Run ``python benchmarks/bench_solver.py [--n 200]``. Both solvers minimise the same C_LA: the expected
-paths are predicted once (Adam, the default) and both then run :func:`optimize_legible` from the same
-starts on the same scene. Prints the share of scenes where Newton's final surrogate C_LA is equal or
-lower (within 0.1 %), the median iterations of the winning start, and the median cost ratio.
+Run ``python benchmarks/bench_solver.py [--n 200] [--newton]``. Every solver minimises the same C_LA on the
+same scenes: the expected paths are predicted once (the old configuration) and each solver then runs
+:func:`~legibot_jax.optimize.optimize_legible` from the same starts (a cold plan).
+
+* **old** — the previous core: Adam, per-lane ``while_loop`` (stops at ``tol`` or 80 iterations);
+* **new** — the current default: Adam, one ``fori_loop`` of exactly ``legible_iters`` (80) over every lane;
+* **newton** (``--newton``) — the damped-Newton reference, 20 iterations.
+
+Prints, for each solver against the old one, the share of scenes where its final surrogate C_LA is equal or
+lower within a relative tolerance ``--rtol`` (default 1e-3, i.e. 0.1 %) and strictly (rtol = 0), the
+median and worst cost ratio, and the iterations of the winning start (median and p95; the fixed loop
+always runs its cap).
 """
 
 from __future__ import annotations
@@ -11,7 +19,6 @@ from __future__ import annotations
 import argparse
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from legibot_jax import costs
@@ -20,16 +27,25 @@ from legibot_jax.optimize import optimize_legible, predict_expected_paths
 from legibot_jax.types import make_weights
 
 
-def compare(n: int = 200, seed: int = 1, newton_iters: int = 20) -> dict:
-    old = FUZZ_CONFIG.replace(optimizer="adam", task_iters=80, legible_iters=80, warm_iters=80)
-    new = FUZZ_CONFIG.replace(optimizer="newton", task_iters=newton_iters, legible_iters=newton_iters)
+def configs(newton: bool = False, newton_iters: int = 20) -> dict:
+    """name → PlannerConfig of the solvers compared (the first is the reference)."""
+    base = FUZZ_CONFIG.replace(optimizer="adam", task_iters=80, legible_iters=80, warm_iters=24)
+    out = {"old": base.replace(loop="while", warm_iters=80), "new": base}
+    if newton:
+        out["newton"] = FUZZ_CONFIG.replace(optimizer="newton", task_iters=newton_iters, legible_iters=newton_iters)
+    return out
+
+
+def compare(n: int = 200, seed: int = 1, rtol: float = 1e-3, newton: bool = False) -> dict:
+    cfgs = configs(newton)
+    ref = cfgs["old"]
     rng = np.random.default_rng(seed)
-    scenes = stack_scenes([random_scene(rng, old) for _ in range(n)])
+    scenes = stack_scenes([random_scene(rng, ref) for _ in range(n)])
     weights = make_weights()
 
     @jax.jit
     def expected(s):
-        return jax.vmap(lambda sc: predict_expected_paths(sc, weights, old)[0])(s)
+        return jax.vmap(lambda sc: predict_expected_paths(sc, weights, ref)[0])(s)
 
     def solve(cfg):
         @jax.jit
@@ -42,21 +58,30 @@ def compare(n: int = 200, seed: int = 1, newton_iters: int = 20) -> dict:
         return f
 
     exp = expected(scenes)
-    c_old, it_old, st_old = map(np.asarray, solve(old)(scenes, exp))
-    c_new, it_new, st_new = map(np.asarray, solve(new)(scenes, exp))
-    ok = np.isfinite(c_old) & np.isfinite(c_new)
-    better = c_new <= c_old + 1e-3 * np.abs(c_old)
-    return {"n": n, "finite": int(ok.sum()), "newton_equal_or_lower_pct": 100.0 * float(np.mean(better[ok])),
-            "median_cost_ratio": float(np.median(c_new[ok] / np.maximum(c_old[ok], 1e-9))),
-            "iters_adam_median": float(np.median(it_old)), "iters_newton_median": float(np.median(it_new)),
-            "iters_newton_p95": float(np.percentile(it_new, 95)),
-            "nonfinite_new": int(np.sum(~np.isfinite(c_new)))}
+    res = {k: tuple(map(np.asarray, solve(c)(scenes, exp))) for k, c in cfgs.items()}
+    c_old, it_old, _ = res["old"]
+    out = {"n": n, "rtol": rtol, "old_iters_median": float(np.median(it_old)),
+           "old_iters_p95": float(np.percentile(it_old, 95))}
+    for k, (c, it, st) in res.items():
+        if k == "old":
+            continue
+        ok = np.isfinite(c_old) & np.isfinite(c)
+        out[f"{k}_finite"] = int(ok.sum())
+        out[f"{k}_equal_or_lower_pct"] = 100.0 * float(np.mean((c <= c_old + rtol * np.abs(c_old))[ok]))
+        out[f"{k}_strictly_equal_or_lower_pct"] = 100.0 * float(np.mean((c <= c_old)[ok]))
+        out[f"{k}_median_cost_ratio"] = float(np.median(c[ok] / np.maximum(c_old[ok], 1e-9)))
+        out[f"{k}_worst_cost_ratio"] = float(np.max(c[ok] / np.maximum(c_old[ok], 1e-9)))
+        out[f"{k}_iters_median"] = float(np.median(it))
+        out[f"{k}_iters_p95"] = float(np.percentile(it, 95))
+    return out
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=200)
-    ap.add_argument("--iters", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--rtol", type=float, default=1e-3)
+    ap.add_argument("--newton", action="store_true", help="also the damped-Newton reference")
     a = ap.parse_args()
-    for k, v in compare(a.n, newton_iters=a.iters).items():
+    for k, v in compare(a.n, a.seed, a.rtol, a.newton).items():
         print(f"{k}: {v}")
