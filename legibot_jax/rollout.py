@@ -1,4 +1,4 @@
-r"""Closed-loop rollouts in JAX: the receding-horizon loop of :mod:`legibot_jax.sim.loop`, jitted, batched, differentiable.
+r"""Closed-loop rollouts in JAX: the receding-horizon loop of :mod:`legibot_jax.stack.loop`, jitted, batched, differentiable.
 
 One rollout drives the simulated base through a scenario exactly as ``legibot simulate`` does with
 ground-truth perception and no wall-clock deadline:
@@ -15,7 +15,7 @@ ground-truth perception and no wall-clock deadline:
 * the trajectory controller (:func:`~legibot_jax.robot.controller.follow`, the same array-generic
   function the Python controller calls) turns the plan into a twist, the base clamps it to its limits
   (:func:`~legibot_jax.robot.controller.clamp_twist`) and integrates it exactly
-  (:func:`~legibot_jax.robot.base.integrate_twist`), holonomic or unicycle;
+  (:func:`~legibot_jax.robot.sim_base.integrate_twist`), holonomic or unicycle;
 * every command first passes the loop's safety filter (:func:`~legibot_jax.robot.safety.safe_command`, the
   same array-generic function, on the scenario's circles, walls and people at fixed capacity, masked);
 * warm starts are those of :meth:`LegibilityPlanner.plan <legibot_jax.planner.LegibilityPlanner.plan>`: the
@@ -51,7 +51,7 @@ import numpy as np
 from legibot_jax.errors import CapacityError, InputError
 from legibot_jax.geometry import wrap_angle
 from legibot_jax.optimize import plan_step
-from legibot_jax.robot.base import integrate_twist
+from legibot_jax.robot.sim_base import integrate_twist
 from legibot_jax.robot.controller import TrajectoryController, clamp_twist, follow
 from legibot_jax.robot.limits import RobotLimits
 from legibot_jax.robot.safety import PERSON_RADIUS, SAFETY_MARGIN, SAFETY_SCALES, Obstacles, safe_command
@@ -386,7 +386,7 @@ def clearance(rs: RolloutScene, xy: jax.Array, t: jax.Array) -> jax.Array:
     .. math:: c = \\min\\big(\\min_i \\lVert q - c_i\\rVert - r_i,\\ \\min_j d(q, s_j)\\big) - r_{robot}
 
     over the scenario's circles, the observers' bodies, the walking people and the walls (``inf``
-    without obstacles), as :func:`legibot_jax.sim.loop.clearance_at` (a map grid is not included).
+    without obstacles), as :func:`legibot_jax.stack.loop.clearance_at` (a map grid is not included).
     """
     sc = rs.scene
     d_c = jnp.where(rs.static_mask, jnp.linalg.norm(rs.tables[:, :2] - xy, axis=-1) - rs.tables[:, 2], jnp.inf)

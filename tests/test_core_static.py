@@ -74,7 +74,7 @@ def test_static_circles_do_not_use_the_circle_capacity_but_people_do():
 
 
 def test_people_over_capacity_are_rejected_when_the_planner_node_is_built():
-    from legibot_jax.sim.nodes import PlannerNode
+    from legibot_jax.stack.nodes import PlannerNode
     from legibot_jax.stack.bus import Bus
 
     scn = lj.load_scenario("fig1-two-goals")

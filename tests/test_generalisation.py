@@ -318,7 +318,7 @@ def test_closed_loop_planner_sees_every_seated_diner_only_with_observers_all():
     """The stack's /observer carries O* only; with observers = "all" the planner node also takes every other
     seated person on /humans (their head heading, O*'s FOV) as an observer, and never drops one."""
     from legibot_jax.planner import LegibilityPlanner
-    from legibot_jax.sim.nodes import PlannerNode, WorldNode
+    from legibot_jax.stack.nodes import PlannerNode, WorldNode
     from legibot_jax.stack import Bus
     from legibot_jax.stack.messages import Odom
 

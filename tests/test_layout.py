@@ -92,3 +92,41 @@ def test_the_map_type_is_the_bus_message():
     from legibot_jax.stack import messages
 
     assert messages.OccupancyMap is maps.OccupancyMap
+
+
+# ---- the production nodes and loop are not in sim/ (issue 13, item 6) ---------------------------
+
+def test_legibot_run_imports_nothing_from_the_simulator_package(tmp_path):
+    """``legibot run``'s whole path, up to the robot probe, in a fresh interpreter: no ``legibot_jax.sim``."""
+    import subprocess
+    import sys
+
+    code = (
+        "import argparse, socket, sys\n"
+        "from legibot_jax.errors import InputError\n"
+        "from legibot_jax.robot import commands\n"
+        "p = argparse.ArgumentParser(); commands.register(p.add_subparsers())\n"
+        "s = socket.socket(); s.bind(('127.0.0.1', 0)); port = s.getsockname()[1]; s.close()\n"
+        f"a = p.parse_args(['run', 'toy-two-goals', '--robot', f'tcp://127.0.0.1:{{port}}', '--record', {str(tmp_path / 'x.mcap')!r}])\n"
+        "try:\n"
+        "    a.func(a)\n"
+        "except InputError as e:\n"
+        "    assert e.field == '--robot', e\n"
+        "else:\n"
+        "    raise SystemExit('the closed port was reachable')\n"
+        "import legibot_jax.stack.loop, legibot_jax.stack.nodes, legibot_jax.ros2.record\n"
+        "print(' '.join(sorted(m for m in sys.modules if m.startswith('legibot_jax'))))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    loaded = proc.stdout.split()
+    assert "legibot_jax.robot.pepper" in loaded and "legibot_jax.stack.loop" in loaded  # the path really ran
+    assert [m for m in loaded if m == "legibot_jax.sim" or m.startswith("legibot_jax.sim.")] == []
+
+
+def test_the_simulator_reexports_the_one_loop():
+    from legibot_jax import sim
+    from legibot_jax.sim import loop as sim_loop
+    from legibot_jax.stack import loop, nodes
+
+    assert sim.run_closed_loop is loop.run_closed_loop and sim_loop.clearance_at is loop.clearance_at
+    assert loop.PlannerNode is nodes.PlannerNode and loop.ControllerNode is nodes.ControllerNode

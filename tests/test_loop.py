@@ -108,7 +108,7 @@ def test_stale_perception_stops_the_robot(planner, restaurant):
             self.scn = scn
 
         def step(self, t, xy, yaw, bus):
-            from legibot_jax.sim.nodes import WorldNode
+            from legibot_jax.stack.nodes import WorldNode
 
             if self.world is None:
                 self.world = WorldNode(self.scn, bus)

@@ -80,7 +80,7 @@ def test_run_drives_the_simulated_pepper_and_records_a_bag(tmp_path, capsys):
 
 
 def test_run_checks_the_robot_url_before_compiling(tmp_path, monkeypatch):
-    from legibot_jax.sim import loop
+    from legibot_jax.stack import loop
 
     built = []
     monkeypatch.setattr(loop, "shared_planner", lambda config: built.append(config))  # would compile

@@ -156,7 +156,7 @@ def test_walker_gate_fades_sim_only_for_people_walking_into_the_way():
 
 
 def test_planner_node_keeps_the_delivery_origin_until_the_target_changes(planner):
-    from legibot_jax.sim.nodes import PlannerNode
+    from legibot_jax.stack.nodes import PlannerNode
     from legibot_jax.stack import Bus
     from legibot_jax.stack.messages import Humans, Odom, TargetMsg
 

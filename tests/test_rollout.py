@@ -20,7 +20,7 @@ import pytest
 import legibot_jax as lj
 from legibot_jax.errors import CapacityError, InputError
 from legibot_jax.evaluation import evaluate_run
-from legibot_jax.robot.base import integrate_twist
+from legibot_jax.robot.sim_base import integrate_twist
 from legibot_jax.robot.controller import clamp_twist, follow
 from legibot_jax.robot.limits import RobotLimits
 from legibot_jax.robot.safety import Obstacles, safe_command

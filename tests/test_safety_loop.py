@@ -20,7 +20,7 @@ import pytest
 import legibot_jax as lj
 from legibot_jax.errors import InputError
 from legibot_jax.outputs import atomic_path, write_json
-from legibot_jax.robot.base import SimulatedBase
+from legibot_jax.robot.sim_base import SimulatedBase
 from legibot_jax.robot.controller import clamp_twist
 from legibot_jax.robot.limits import RobotLimits
 from legibot_jax.robot.safety import Obstacles, clamp_commands, disc_clearance, safe_command

@@ -111,6 +111,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from legibot_jax.robot.pepper import PepperConnectionError, PepperDrive, parse_robot_url
     from legibot_jax.scenario import load_scenario
     from legibot_jax.stack.bus import Bus
+    from legibot_jax.stack.loop import WallClock, run_closed_loop, shared_planner
 
     parse_robot_url(args.robot)
     for name, v in (("--max-time", args.max_time), ("--input-timeout", args.input_timeout)):
@@ -119,10 +120,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     scn = load_scenario(args.scenario)
     limits = RobotLimits(max_speed=args.max_speed, max_accel=min(scn.robot.max_accel, PEPPER_BOUNDS["max_accel"][0]),
                          kinematics=scn.robot.kinematics)
-    try:
-        from legibot_jax.sim.loop import WallClock, run_closed_loop, shared_planner
-    except ImportError as e:
-        return _fail(f"the closed loop (legibot_jax.sim.loop) is not available: {e}")
 
     drive = PepperDrive(args.robot, user=args.user, limits=limits, command_mode=args.command_mode,
                         disable_autonomous_life=args.disable_autonomous_life,

@@ -11,7 +11,7 @@ from legibot_jax.stack.messages import CmdVel, Odom
 class Drive(Protocol):
     """A robot base that takes robot-frame velocity commands and reports odometry.
 
-    Implementations: :class:`legibot_jax.robot.base.SimulatedBase`,
+    Implementations: :class:`legibot_jax.robot.sim_base.SimulatedBase`,
     ``legibot_jax.robot.pepper.PepperDrive`` (NAOqi over qi).
     """
 

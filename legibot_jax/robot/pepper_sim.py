@@ -3,7 +3,7 @@
 :class:`PepperSim` opens a standalone qi session (``qi.Session().listenStandalone``)
 and registers ``ALMotion``, ``ALMemory`` and ``ALAutonomousLife`` stand-ins with
 the methods :class:`~legibot_jax.robot.pepper.PepperDrive` and most NAOqi clients
-use for the base. Behind them a :class:`~legibot_jax.robot.base.SimulatedBase`
+use for the base. Behind them a :class:`~legibot_jax.robot.sim_base.SimulatedBase`
 is integrated in real time by a background thread, with Pepper's move-config
 limits, so a client cannot tell it from a robot at this level.
 
@@ -50,7 +50,7 @@ import time
 from typing import Any
 
 from legibot_jax.geometry import wrap_angle
-from legibot_jax.robot.base import SimulatedBase
+from legibot_jax.robot.sim_base import SimulatedBase
 from legibot_jax.robot.limits import PEPPER_BOUNDS, RobotLimits
 from legibot_jax.stack.messages import CmdVel
 

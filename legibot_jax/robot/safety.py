@@ -8,7 +8,7 @@ The check is a short rollout of the drive's own model. Candidate commands are th
 its linear part scaled by each of ``scales`` (1, 0.75, …, 0). For each candidate the rollout applies it
 for one control step, then brakes as hard as the limits allow (a command of zero clamped by
 :func:`~legibot_jax.robot.controller.clamp_twist` every step, exactly what
-:class:`~legibot_jax.robot.base.SimulatedBase` does with a stop command) until the robot is at rest. The candidate is *safe* when the robot's disc keeps a clearance of at least
+:class:`~legibot_jax.robot.sim_base.SimulatedBase` does with a stop command) until the robot is at rest. The candidate is *safe* when the robot's disc keeps a clearance of at least
 
 .. math:: c_{min} = \min(\text{margin},\; c_0)
 
@@ -142,7 +142,7 @@ def clamp_commands(cmd, prev, limits, dt: float, xp=np):
 
 
 def integrate(xy, yaw, cmd, dt: float, xp=np):
-    """:func:`~legibot_jax.robot.base.integrate_twist` (the simulated base's integrator) on a batch.
+    """:func:`~legibot_jax.robot.sim_base.integrate_twist` (the simulated base's integrator) on a batch.
 
     Args:
         xy: ``(..., 2)``; yaw: ``(...)``; cmd: ``(..., 3)`` robot-frame (vx, vy, ω).
@@ -150,7 +150,7 @@ def integrate(xy, yaw, cmd, dt: float, xp=np):
     Returns:
         The new ``xy`` and ``yaw``.
     """
-    from legibot_jax.robot.base import integrate_twist
+    from legibot_jax.robot.sim_base import integrate_twist
 
     xy1, yaw1 = integrate_twist(xp.moveaxis(xy, -1, 0), yaw, xp.moveaxis(cmd, -1, 0), dt, xp)
     return xp.moveaxis(xy1, 0, -1), yaw1

@@ -40,7 +40,7 @@ def animate_run(run, out_path, *, fps: float = 5.0, sim_rate: float = 2.0, dpi: 
     """Write a GIF of a run: scene, FOV cones (turning heads), expected paths, the plan and the executed path.
 
     Args:
-        run: A :class:`~legibot_jax.sim.loop.RunResult`.
+        run: A :class:`~legibot_jax.stack.loop.RunResult`.
         out_path: ``.gif`` path (written atomically).
         fps: GIF frames per second.
         sim_rate: Frames per simulated second.
