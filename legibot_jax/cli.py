@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "legibot_jax.sim.commands",
     "legibot_jax.evaluation.commands",
     "legibot_jax.robot.commands",
+    "legibot_jax.ros2.commands",
     "legibot_jax.sweep_commands",
     "legibot_jax.perception.commands",
 )
@@ -202,7 +203,7 @@ def add_weight_args(p: argparse.ArgumentParser) -> None:
 
 def _cmd_plan(args) -> int:
     from legibot_jax.outputs import write_json
-    from legibot_jax.report import plan_scenario
+    from legibot_jax.plan_once import plan_scenario
 
     scn = load_with_overrides(args)
     report, plans = plan_scenario(scn)

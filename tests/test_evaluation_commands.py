@@ -9,7 +9,7 @@ import pytest
 
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation import compare_planners, evaluate_run, format_table, load_run, register
-from legibot_jax.evaluation.synthetic import fake_run, polyline_trajectory
+from legibot_jax.evaluation.handmade import fake_run, polyline_trajectory
 from legibot_jax.scenario import load_scenario
 
 

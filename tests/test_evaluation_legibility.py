@@ -6,7 +6,7 @@ import pytest
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation import (correctness, dragan_legibility, eq11_score, goal_posterior, legibility_score,
                                     partial_beliefs, partial_end_indices)
-from legibot_jax.evaluation.synthetic import polyline_trajectory
+from legibot_jax.evaluation.handmade import polyline_trajectory
 from legibot_jax.scenario import parse_scenario
 
 H3 = 1 + 1 / 2 + 1 / 3

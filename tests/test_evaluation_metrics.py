@@ -7,7 +7,7 @@ import pytest
 
 from legibot_jax.evaluation import heading_reversals, navigation_metrics, obstacle_clearance, people_gaps
 from legibot_jax.evaluation.metrics import jerk_series
-from legibot_jax.evaluation.synthetic import polyline_trajectory
+from legibot_jax.evaluation.handmade import polyline_trajectory
 from legibot_jax.scenario import parse_scenario
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation import goal_posterior, in_field_of_view
-from legibot_jax.evaluation.synthetic import polyline_trajectory
+from legibot_jax.evaluation.handmade import polyline_trajectory
 from legibot_jax.scenario import parse_scenario
 
 

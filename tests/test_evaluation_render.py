@@ -10,7 +10,7 @@ from PIL import Image
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation import Camera, observer_camera, project_point, render_observer_view, render_study_stimuli
 from legibot_jax.evaluation.render import COLOURS, ObserverView
-from legibot_jax.evaluation.synthetic import polyline_trajectory
+from legibot_jax.evaluation.handmade import polyline_trajectory
 from legibot_jax.scenario import parse_scenario
 
 

@@ -30,7 +30,7 @@ from legibot_jax.cli import main
 from legibot_jax.evaluation.legibility import eq11_score
 from legibot_jax.evaluation.render import render_study_stimuli
 from legibot_jax.evaluation.study_site import assign_conditions, fetch_jspsych, person_labels
-from legibot_jax.evaluation.synthetic import polyline_trajectory
+from legibot_jax.evaluation.handmade import polyline_trajectory
 from legibot_jax.errors import InputError
 from legibot_jax.scenario import load_scenario
 

@@ -34,8 +34,8 @@ import numpy as np
 
 from legibot_jax.perception import keypoints as K
 from legibot_jax.perception.camera import HeadCamera, Transform, pepper_head_camera, rot_z
-from legibot_jax.perception.geometry import (ray_capsules, ray_circles_2d, ray_cylinders, ray_floor,
-                                             ray_segments_2d, ray_walls)
+from legibot_jax.perception.raycast import (ray_capsules, ray_circles_2d, ray_cylinders, ray_floor,
+                                            ray_segments_2d, ray_walls)
 from legibot_jax.perception.head_pose import FACE_HEIGHTS, FACE_OFFSETS
 from legibot_jax.perception.keypoints import PoseDetections
 from legibot_jax.stack.messages import LaserScan

@@ -1,4 +1,4 @@
-"""Hand-made runs for tests, examples and demos: a constant-speed trajectory through waypoints."""
+"""Hand-made runs for tests, examples and demos: a constant-speed trajectory through waypoints (no planner)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""Plain-data reports of plans (the ``legibot plan`` JSON schema)."""
+"""Plan a scenario once, legible and baseline, timed: the ``legibot plan`` JSON schema.
+
+Formerly ``legibot_jax.report``: the module runs and times the planner, it does not only format.
+"""
 
 from __future__ import annotations
 
