@@ -17,6 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
+from PIL import Image
 from scipy import ndimage
 
 from legibot_jax.errors import InputError
@@ -44,135 +46,65 @@ class OccupancyMap:
 
 # ---- map_server YAML + PGM ------------------------------------------------------------------
 
-_MAP_KEYS = {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh", "mode"}
-
-
-def _parse_scalar(text: str):
-    text = text.strip()
-    if len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"":
-        return text[1:-1]
-    if text.startswith("[") and text.endswith("]"):
-        inner = text[1:-1].strip()
-        return [] if not inner else [_parse_scalar(x) for x in inner.split(",")]
-    low = text.lower()
-    if low in ("true", "yes", "on"):
-        return True
-    if low in ("false", "no", "off"):
-        return False
-    try:
-        return int(text)
-    except ValueError:
-        pass
-    try:
-        return float(text)
-    except ValueError:
-        return text
-
-
-def _strip_comment(line: str) -> str:
-    quote = None
-    for i, ch in enumerate(line):
-        if quote:
-            if ch == quote:
-                quote = None
-        elif ch in "'\"":
-            quote = ch
-        elif ch == "#" and (i == 0 or line[i - 1].isspace()):
-            return line[:i]
-    return line
-
-
 def parse_flat_yaml(text: str, source: str = "<yaml>") -> dict:
-    """Parse the flat ``key: value`` YAML subset that map_server files use.
+    """Parse a map_server YAML document (PyYAML ``safe_load``) and check that it is flat.
 
-    Supports comments, quoted and bare strings, numbers, booleans and flow lists
-    (``[x, y, yaw]``). Nested mappings and block lists are rejected.
+    A map_server file is one mapping of ``key: value`` pairs whose values are scalars or flat
+    lists (``origin: [x, y, yaw]``); nested mappings are rejected.
 
     Raises:
-        InputError: naming the line that is not ``key: value``.
+        InputError: not YAML (naming the line), not a mapping, or a nested value (naming the key).
     """
-    out: dict = {}
-    for n, raw in enumerate(text.splitlines(), start=1):
-        line = _strip_comment(raw).rstrip()
-        if not line.strip() or line.strip() == "---":
-            continue
-        if line[:1].isspace() or ":" not in line:
-            raise InputError(f"line {n}", "a flat 'key: value' line (map_server YAML)", raw.strip(), source=source)
-        key, val = line.split(":", 1)
-        key = key.strip().strip("'\"")
-        if not val.strip():
-            raise InputError(key, "a value on the same line (nested YAML is not a map_server file)", "", source=source)
-        out[key] = _parse_scalar(val)
-    return out
+    try:
+        d = yaml.safe_load(text)
+    except yaml.MarkedYAMLError as e:
+        mark = e.problem_mark or e.context_mark
+        where = f"line {mark.line + 1}" if mark is not None else "yaml"
+        raise InputError(where, "valid YAML (map_server file)", str(e.problem or e), source=source) from None
+    except yaml.YAMLError as e:
+        raise InputError("yaml", "valid YAML (map_server file)", str(e), source=source) from None
+    if d is None:
+        return {}
+    if not isinstance(d, dict):
+        raise InputError("yaml", "a mapping of 'key: value' lines (map_server YAML)", type(d).__name__, source=source)
+    for key, val in d.items():
+        if isinstance(val, dict) or (isinstance(val, list) and any(isinstance(x, (dict, list)) for x in val)):
+            raise InputError(str(key), "a scalar or a flat list (nested YAML is not a map_server file)", val,
+                             source=source)
+    return {str(k): v for k, v in d.items()}
 
 
 def read_pgm(path: str | Path) -> np.ndarray:
-    """Read a PGM image (binary P5 or ASCII P2, 8 or 16 bit) as an ``(H, W)`` integer array.
+    """Read a grayscale PGM image (binary P5 or ASCII P2, 8 or 16 bit) with Pillow, scaled to 0..255.
+
+    Returns:
+        ``(H, W)`` int64, ``0`` black … ``255`` white (a 16-bit image is rescaled from its maxval).
 
     Raises:
-        InputError: for a missing or malformed file (the path is named).
+        InputError: for a missing, unreadable or non-grayscale file (the path is named).
     """
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise InputError("image", "a readable PGM file", str(e), source=str(path)) from None
-    magic = data[:2]
-    if magic not in (b"P5", b"P2"):
-        raise InputError("image", "a PGM file (P5 or P2 header)", data[:2], source=str(path))
-    # Header: magic, width, height, maxval, separated by whitespace, with # comments.
-    tokens, pos = [], 2
-    while len(tokens) < 3:
-        while pos < len(data) and data[pos:pos + 1].isspace():
-            pos += 1
-        if data[pos:pos + 1] == b"#":
-            while pos < len(data) and data[pos:pos + 1] not in (b"\n", b"\r"):
-                pos += 1
-            continue
-        start = pos
-        while pos < len(data) and not data[pos:pos + 1].isspace() and data[pos:pos + 1] != b"#":
-            pos += 1
-        if start == pos:
-            raise InputError("image", "a complete PGM header (width height maxval)", "truncated", source=str(path))
-        tokens.append(data[start:pos])
-    try:
-        w, h, maxval = (int(t) for t in tokens)
-    except ValueError:
-        raise InputError("image", "integer PGM width, height and maxval", tokens, source=str(path)) from None
-    if w <= 0 or h <= 0 or not 0 < maxval < 65536:
-        raise InputError("image", "a PGM with positive size and 0 < maxval < 65536", (w, h, maxval), source=str(path))
-    if magic == b"P5":
-        pos += 1  # exactly one whitespace byte before the raster
-        dtype = np.dtype(">u2") if maxval > 255 else np.dtype(np.uint8)
-        need = w * h * dtype.itemsize
-        raster = data[pos:pos + need]
-        if len(raster) < need:
-            raise InputError("image", f"{need} bytes of PGM raster", len(raster), source=str(path))
-        img = np.frombuffer(raster, dtype=dtype).reshape(h, w).astype(np.int64)
-    else:
-        vals = data[pos:].split()
-        if len(vals) < w * h:
-            raise InputError("image", f"{w * h} PGM values", len(vals), source=str(path))
-        img = np.array([int(v) for v in vals[: w * h]], dtype=np.int64).reshape(h, w)
-    if maxval != 255:
-        img = np.rint(img * (255.0 / maxval)).astype(np.int64)
-    return img
+    return _read_image(Path(path), str(path), pgm_only=True)
 
 
-def _read_image(path: Path, source: str) -> np.ndarray:
+def _read_image(path: Path, source: str, pgm_only: bool = False) -> np.ndarray:
+    """A map image as ``(H, W)`` int64 in 0..255 (PGM, or any grayscale/colour format Pillow reads)."""
     if not path.is_file():
         raise InputError("image", "an existing image file next to the YAML", str(path), source=source)
-    if path.suffix.lower() == ".pgm":
-        return read_pgm(path)
-    try:  # other formats (PNG, BMP, ...) need Pillow; PGM needs nothing.
-        from PIL import Image  # noqa: PLC0415
-    except ImportError:
-        raise InputError("image", "a .pgm image (other formats need Pillow installed)", str(path),
-                         source=source) from None
-    with Image.open(path) as im:
-        arr = np.asarray(im)
+    pgm = pgm_only or path.suffix.lower() == ".pgm"
+    try:
+        with Image.open(path) as im:
+            im.load()
+            fmt, mode = im.format, im.mode
+            arr = np.asarray(im)
+    except (OSError, ValueError, Image.DecompressionBombError) as e:
+        what = "a PGM file (P5 or P2)" if pgm else "an image file Pillow can read"
+        raise InputError("image", what, f"{path}: {e}", source=source) from None
+    if pgm and (fmt != "PPM" or mode not in ("L", "I", "I;16", "I;16B")):
+        raise InputError("image", "a grayscale PGM file (P5 or P2, 8 or 16 bit)", f"{fmt} {mode}", source=source)
     if arr.ndim == 3:
         arr = arr[..., :3].mean(axis=-1)
+    if mode in ("I", "I;16", "I;16B"):  # Pillow scales a 16-bit PGM to 0..65535
+        arr = np.rint(np.asarray(arr, np.float64) * (255.0 / 65535.0))
     return np.asarray(arr, dtype=np.int64)
 
 
@@ -209,6 +141,11 @@ def load_map_yaml(path: str | Path, stamp: float = 0.0) -> OccupancyMap:
 
     def number(key, default=None, lo=None, hi=None, lo_open=False):
         v = d.get(key, default) if default is not None else need(key)
+        if isinstance(v, str):  # as yaml-cpp's as<double>() in map_server: "1e-3" (a string to PyYAML) reads
+            try:
+                v = float(v)
+            except ValueError:
+                pass
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise InputError(key, "a finite number", v, source=src)
         if (lo is not None and (v < lo or (lo_open and v == lo))) or (hi is not None and v > hi):
@@ -269,8 +206,7 @@ def write_map_yaml(occ: OccupancyMap, path: str | Path, image: str | None = None
     px[o == 0] = 254
     px[o >= 65] = 0  # scale-mode values at or above the default threshold count as occupied
     px = np.flipud(px)
-    h, w = px.shape
-    (path.parent / image).write_bytes(f"P5\n# legibot_jax map\n{w} {h}\n255\n".encode() + px.tobytes())
+    Image.fromarray(px).save(path.parent / image, format="PPM")  # uint8 (H, W) is mode L: a binary P5 PGM
     ox, oy = (float(x) for x in occ.origin)
     path.write_text(
         f"image: {image}\nresolution: {float(occ.resolution)!r}\norigin: [{ox!r}, {oy!r}, 0.0]\n"

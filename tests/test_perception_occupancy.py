@@ -238,3 +238,44 @@ def test_synthetic_lidar_sees_a_static_map():
     r = s.observe(0.0, np.array([0.5, 1.0]), 0.0)[2].ranges  # beams +x, +y, -x, -y
     # Inner wall faces at x = -0.9, 2.9, y = -0.4, 2.4 (walls are 2 cells thick); the box at x = 2.0.
     np.testing.assert_allclose(r, [1.5, 1.4, 1.4, 1.4], atol=0.06)
+
+
+# ---- PyYAML and Pillow do the parsing (issue 13, item 8) ----------------------------------------
+
+def test_yaml_syntax_errors_name_the_line_and_the_file(tmp_path):
+    y = tmp_path / "broken.yaml"
+    y.write_text("image: room.pgm\nresolution: 0.05\norigin: [0, 0, 0\nnegate: 0\n")
+    with pytest.raises(InputError) as e:
+        load_map_yaml(y)
+    assert e.value.field.startswith("line ") and str(y) in str(e.value)
+    with pytest.raises(InputError) as e:
+        parse_flat_yaml("image: room.pgm\nextra:\n  nested: 1\n", "m.yaml")
+    assert e.value.field == "extra" and "m.yaml" in str(e.value)
+    with pytest.raises(InputError) as e:
+        parse_flat_yaml("- a\n- b\n", "m.yaml")
+    assert e.value.field == "yaml"
+
+
+@pytest.mark.parametrize("header, raster, want", [
+    (b"P5\n3 1\n255\n", bytes([0, 205, 254]), [0, 205, 254]),
+    (b"P2\n# ascii\n3 1\n255\n", b"0 205\n254\n", [0, 205, 254]),
+    (b"P5\n3 1\n15\n", bytes([0, 5, 15]), [0, 85, 255]),  # maxval 15: rescaled to 0..255
+    (b"P5\n3 1\n65535\n", np.array([0, 32896, 65535], ">u2").tobytes(), [0, 128, 255]),
+])
+def test_pgm_variants_read_through_pillow(tmp_path, header, raster, want):
+    from legibot_jax.maps import read_pgm
+
+    (tmp_path / "m.pgm").write_bytes(header + raster)
+    np.testing.assert_array_equal(read_pgm(tmp_path / "m.pgm"), [want])
+    (tmp_path / "m.yaml").write_text("image: m.pgm\nresolution: 1e-1\norigin: [0, 0, 0]\n")  # 1e-1: a str to PyYAML
+    m = load_map_yaml(tmp_path / "m.yaml")
+    p = (255.0 - np.array(want)) / 255.0  # map_server's trinary thresholds, 0.65 and 0.196
+    assert m.resolution == 0.1 and m.occupancy.tolist() == [np.where(p > 0.65, 100, np.where(p < 0.196, 0, -1)).tolist()]
+
+
+def test_a_truncated_pgm_is_an_input_error_naming_the_image(tmp_path):
+    (tmp_path / "t.pgm").write_bytes(b"P5\n4 4\n255\n" + bytes(5))
+    (tmp_path / "t.yaml").write_text("image: t.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n")
+    with pytest.raises(InputError) as e:
+        load_map_yaml(tmp_path / "t.yaml")
+    assert e.value.field == "image" and "t.pgm" in str(e.value) and str(tmp_path / "t.yaml") in str(e.value)
