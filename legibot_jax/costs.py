@@ -30,8 +30,12 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from legibot_jax.geometry import NORM_EPS, dot2, grid_distance, safe_norm, signed_angle, smooth_abs, smooth_relu
+from legibot_jax.geometry import dot2, safe_norm, signed_angle
+from legibot_jax import legibility_objectives as lo
 from legibot_jax import registry
+from legibot_jax.cost_primitives import (  # noqa: F401  (re-exported: the terms' shared pieces)
+    VEL_EPS, WALKER_RANGE, _abs, _hinge, all_visibility, clearances, deviation_angle, diner_goals, early_weights,
+    observer_log_odds, other_observers, target_observer, target_observer_index, travel_gate, visibility, walker_gate)
 from legibot_jax.registry import register_term, register_weight
 from legibot_jax.types import PlannerConfig, Scene, Weights
 
@@ -41,13 +45,8 @@ H_MAX = 3.0
 CONFIDENCE_SCALE = 0.1
 #: Distance before the arrival radius over which the desired obstacle clearance tapers to 0, m.
 GOAL_TAPER = 0.5
-#: Clearance between a walking person and the expected path below which C_Sim fades out, m.
-WALKER_RANGE = 1.0
 #: Length scale of the proximity weight in :func:`approach_cost`, m.
 APPROACH_LENGTH = 0.5
-#: Smoothing of velocity norms inside cosines, m/s: near-zero velocities (an expected path that
-#: has arrived) give a cosine near 0 instead of a noisy direction.
-VEL_EPS = 0.05
 
 
 class CostContext(NamedTuple):
@@ -73,101 +72,6 @@ def accelerations(path: jax.Array, v0: jax.Array, dt: float) -> jax.Array:
     """``(w+1, 2) -> (w, 2)`` accelerations, using the robot's current velocity ``v0`` before step 0."""
     v = velocities(path, dt)
     return (v - jnp.concatenate([v0[None], v[:-1]], axis=0)) / dt
-
-
-def _hinge(x, exact, eps=0.02):
-    return jnp.maximum(x, 0.0) if exact else smooth_relu(x, eps)
-
-
-def _abs(x, exact):
-    return jnp.abs(x) if exact else smooth_abs(x)
-
-
-def clearances(points: jax.Array, scene: Scene, dt: float) -> tuple[jax.Array, jax.Array]:
-    """Clearance of the robot's disc to every obstacle, at waypoint times.
-
-    Static obstacles (walls, tables, the map) are one bilinear read of the baked distance grid, so
-    the cost does not grow with their number; the moving people are exact circles. Kept as two
-    arrays (not concatenated), which keeps XLA's CPU fusion intact under vmap.
-
-    Args:
-        points: ``(N, 2)`` waypoints q_k at times k·Δt (k = 0..N-1).
-        scene: The scene; circles move with ``circle_vel``.
-        dt: Waypoint spacing, s.
-
-    Returns:
-        ``(N, C)`` circle and ``(N,)`` grid clearances, m.
-        Masked-out circles (and the grid when disabled) read +100 m.
-    """
-    n = points.shape[0]
-    times = jnp.arange(n, dtype=points.dtype) * dt
-    cx = scene.circles[None, :, 0] + times[:, None] * scene.circle_vel[None, :, 0]  # (N, C)
-    cy = scene.circles[None, :, 1] + times[:, None] * scene.circle_vel[None, :, 1]
-    dx, dy = points[:, 0, None] - cx, points[:, 1, None] - cy
-    dc = jnp.sqrt(dx * dx + dy * dy + NORM_EPS * NORM_EPS) - scene.circles[None, :, 2]
-    dc = jnp.where(scene.circle_mask[None], dc, 100.0)
-    dg = jnp.where(scene.grid_enabled,
-                   grid_distance(points, scene.grid_sdf, scene.grid_origin, scene.grid_resolution), 100.0)
-    r = scene.robot_radius
-    return dc - r, dg - r
-
-
-def target_observer_index(scene: Scene) -> jax.Array:
-    """``()`` int32 slot of O*: the given target observer, else the observer nearest G*."""
-    g = scene.goals[scene.target]
-    d = jnp.where(scene.observer_mask, safe_norm(scene.observers[:, :2] - g), jnp.inf)
-    return jnp.where(scene.target_observer >= 0, scene.target_observer, jnp.argmin(d))
-
-
-def target_observer(scene: Scene) -> tuple[jax.Array, jax.Array]:
-    """O*: the given target observer, else the observer nearest G* (:func:`target_observer_index`).
-
-    Returns:
-        ``(4,)`` observer row (x, y, heading, fov) and ``()`` bool "an observer exists".
-    """
-    idx = target_observer_index(scene)
-    has = jnp.any(scene.observer_mask)
-    # Without observers, a harmless stand-in (full FOV) keeps every gradient finite; callers mask with ``has``.
-    stand_in = jnp.array([0.0, 0.0, 0.0, 2 * jnp.pi], scene.observers.dtype)
-    obs = scene.observers[idx]
-    obs = jnp.where(has, obs.at[3].set(jnp.maximum(obs[3], 1e-3)), stand_in)
-    return obs, has
-
-
-def deviation_angle(q: jax.Array, observer: jax.Array) -> jax.Array:
-    r"""θ_dev of Eq. 4: the angle between the observer's gaze and the direction to q.
-
-    .. math:: \theta_{dev}(q) = \operatorname{atan2}(h \times (q - o),\ h \cdot (q - o)),
-              \quad h = (\cos\theta_o, \sin\theta_o)
-
-    Args:
-        q: ``(*, 2)`` points.
-        observer: ``(4,)`` (x, y, heading, fov).
-
-    Returns:
-        ``(*)`` signed deviation in (−π, π]; 0 at the observer's own position.
-    """
-    h = jnp.stack([jnp.cos(observer[2]), jnp.sin(observer[2])])
-    return signed_angle(jnp.broadcast_to(h, q.shape), q - observer[:2])
-
-
-def visibility(q: jax.Array, observer: jax.Array, sharpness: float, exact: bool) -> jax.Array:
-    r"""v(q) of Eq. 4–5: 1 inside the observer's field of view, 0 outside.
-
-    .. math:: v(q) = \mathbb{1}[\,|\theta_{dev}(q)| \le \theta_{fov}/2\,]
-              \ \approx\ \sigma\big(k(\theta_{fov}/2 - |\theta_{dev}(q)|)\big)
-
-    The surrogate (``exact=False``) is a logistic with sharpness ``k`` (1/rad).
-
-    Args:
-        q: ``(*, 2)`` points.
-        observer: ``(4,)``.
-        sharpness: k, 1/rad.
-        exact: Step (report) or sigmoid (optimise).
-    """
-    dev = _abs(deviation_angle(q, observer), exact)
-    margin = 0.5 * observer[3] - dev
-    return (margin >= 0).astype(q.dtype) if exact else jax.nn.sigmoid(sharpness * margin)
 
 
 # ---- C_Task (§III-B) -------------------------------------------------------------------------
@@ -271,54 +175,6 @@ def cosine(a: jax.Array, b: jax.Array) -> jax.Array:
     return dot2(a, b) / (safe_norm(a, eps=VEL_EPS) * safe_norm(b, eps=VEL_EPS))
 
 
-def travel_gate(q: jax.Array, scene: Scene, exact: bool) -> jax.Array:
-    r"""1 while travelling, 0 once arrived at G*: :math:`g(q) = \sigma((d(q, G^*) - d_{arrive})/0.1\,\mathrm{m})`.
-
-    The legibility terms act only before arrival; after it there is no intent left to express.
-    ``(*, 2) -> (*)``.
-    """
-    d = safe_norm(q - scene.goals[scene.target]) - scene.arrive_distance
-    return (d > 0).astype(q.dtype) if exact else jax.nn.sigmoid(d / 0.1)
-
-
-def early_weights(n: int, early: jax.Array) -> jax.Array:
-    r"""Per-step weights :math:`w_t = (1 - e) + e \cdot 2(n - t)/(n + 1)`, t = 1..n (mean ≈ 1).
-
-    With e = 0 every step counts the same (the paper's sum); with e = 1 the
-    weight falls linearly with time, like Dragan's f(t) = T − t. In receding
-    horizon only the first steps of each plan are executed, so weighting them
-    more makes the robot show its intent early instead of deferring the
-    legible part of the path to the end of every horizon.
-    """
-    t = jnp.arange(1, n + 1, dtype=jnp.float32)
-    return (1.0 - early) + early * 2.0 * (n - t + 1) / (n + 1)
-
-
-def observer_log_odds(points: jax.Array, scene: Scene) -> jax.Array:
-    r"""How far the textbook observer's belief favours G* over each goal, in metres of progress.
-
-    For the Bayesian observer of Dragan & Srinivasa (2013) with path-length cost, watching since the
-    delivery's origin S (``scene.origin_xy``),
-
-    .. math:: \Lambda_G(q) = \frac{1}{\beta}\log\frac{P(G^*\mid\xi_{S\to q})}{P(G\mid\xi_{S\to q})}
-              = \big[d(q, G) - d(S, G)\big] - \big[d(q, G^*) - d(S, G^*)\big]
-
-    (uniform prior). Zero at S and for G = G*; bounded above by :math:`|G^* - G| - d(S, G) + d(S, G^*)`.
-
-    Args:
-        points: ``(*, 2)``.
-        scene: Goals, target and origin.
-
-    Returns:
-        ``(G, *)`` metres.
-    """
-    goals = scene.goals.reshape(scene.goals.shape[:1] + (1,) * (points.ndim - 1) + (2,))
-    g_star = scene.goals[scene.target]
-    to_goal = safe_norm(points[None] - goals) - safe_norm(scene.origin_xy - scene.goals).reshape(goals.shape[:-1])
-    to_star = safe_norm(points - g_star) - safe_norm(scene.origin_xy - g_star)
-    return to_goal - to_star[None]
-
-
 def sim_cost(path, scene, weights, ctx, config, exact=False):
     r"""C_Sim of Eq. 2, in the form ``config.sim_form`` names (static: the choice is made while tracing).
 
@@ -339,8 +195,6 @@ def sim_cost(path, scene, weights, ctx, config, exact=False):
     """
     if config.sim_form == "default":
         return default_sim(path, scene, weights, ctx, config, exact)
-    from legibot_jax import legibility_objectives as lo
-
     fn = {"paper": lo.paper_sim_term, "belief": lo.belief_sim}[config.sim_form]
     return fn(path, scene, weights, ctx, config, exact)
 
@@ -393,7 +247,7 @@ def default_sim(path, scene, weights, ctx, config, exact=False):
     Steps are also weighted by :func:`early_weights` (``weights.sim_early``).
 
     With ``config.observers == "all"`` every other real observer o, at its table :math:`G_o`
-    (:func:`legibot_jax.legibility_objectives.diner_goals`), reads the pair (G_o, G*) wherever it sees the
+    (:func:`legibot_jax.cost_primitives.diner_goals`), reads the pair (G_o, G*) wherever it sees the
     robot: the step adds :math:`\frac{1}{|O'|}\sum_{o \in O'} v_o(q_t)\, k_{G_o} h_{G_o}(q_t)
     \big([\cos_{G_o,t}]_+ + 1 - \cos_{G^*,t}\big)` (a diner at G* itself reads every pair, averaged like
     O*). Motion they do not see costs them nothing.
@@ -429,45 +283,15 @@ def default_sim(path, scene, weights, ctx, config, exact=False):
     pair = vis[None] * seen + (1.0 - vis[None]) * 3.0
     step = jnp.sum(k[:, None] * h * pair, axis=0) / n_other  # (T,)
     if config.observers == "all":
-        from legibot_jax import legibility_objectives as lo
-
-        mine = lo.diner_goals(scene)  # (O,)
+        mine = diner_goals(scene)  # (O,)
         own = (mine[:, None] == jnp.arange(scene.goals.shape[0])[None]) & other[None]  # (O, G)
         reads = jnp.where((mine == scene.target)[:, None], other[None] / n_other, own.astype(q.dtype))  # (O, G)
-        others = lo.other_observers(scene)  # (O,)
-        v_all = lo.all_visibility(q, scene, config.vis_sharpness, exact)  # (O, T)
+        others = other_observers(scene)  # (O,)
+        v_all = all_visibility(q, scene, config.vis_sharpness, exact)  # (O, T)
         per_obs = v_all * jnp.einsum("og,gt->ot", reads, k[:, None] * h * seen)  # (O, T)
         step = step + jnp.sum(jnp.where(others[:, None], per_obs, 0.0), axis=0) / jnp.maximum(jnp.sum(others), 1)
     gate = travel_gate(q, scene, exact) * early_weights(q.shape[0], weights.sim_early)
     return walker_gate(scene, ctx.expected[scene.target], config) * jnp.sum(gate * step)
-
-
-def walker_gate(scene: Scene, reference: jax.Array, config: PlannerConfig) -> jax.Array:
-    r"""Safety first: 0 while a walking person comes close to the reference path, 1 otherwise.
-
-    .. math:: s = \mathrm{smoothstep}\big(\min_{t, o\ \mathrm{moving}} c_o(\tilde\xi^{G^*}_t) / \ell_s\big),\quad
-              \ell_s = ``WALKER_RANGE``
-
-    with :math:`c_o` the clearance to person o predicted at constant velocity (circles faster than
-    0.05 m/s) along the expected path to G*. It scales C_Sim: while someone walks across the robot's way,
-    the plan is the task-optimal avoidance, and legibility resumes once they have passed. It depends on
-    the scene only (not on the optimised path), so it neither pulls the robot toward people nor biases
-    the choice between starts.
-
-    Args:
-        scene: Scene (moving circles).
-        reference: ``(w+1, 2)`` the expected path to G*.
-        config: Static config (Δt).
-
-    Returns:
-        ``()`` in [0, 1].
-    """
-    dc, _ = clearances(reference, scene, config.dt)  # (w+1, C)
-    speed = safe_norm(scene.circle_vel)
-    moving = scene.circle_mask & (speed > 0.05)
-    near = jnp.min(jnp.where(moving[None], dc, 100.0))
-    x = jnp.clip(near / WALKER_RANGE, 0.0, 1.0)
-    return jax.lax.stop_gradient(x * x * (3.0 - 2.0 * x))
 
 
 def fov_cost(path, scene, weights, ctx, config, exact=False):

@@ -24,6 +24,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from legibot_jax import cost_primitives as cp
+from legibot_jax.cost_primitives import all_visibility, diner_goals, other_observers  # noqa: F401  (re-exported)
 from legibot_jax.types import OBSERVER_SETS, SIM_FORMS  # noqa: F401  (the accepted values, re-exported)
 
 #: Smoothing of norms in the paper form, m or m/s: tiny, so values are the written ones to ~1e-12.
@@ -83,7 +85,7 @@ def paper_sim(path: jax.Array, expected: jax.Array, goals: jax.Array, goal_mask:
     with :math:`\tilde\xi^G` the expected (C_Task-optimal) path to G predicted from the robot's position,
     compared step by step (time-aligned), and v the target observer's visibility step (Eq. 5; 1 for every
     step without an observer). For G = G*, h = 1. Every norm is smoothed, :math:`\sqrt{|x|^2 + \epsilon^2}`:
-    by 1e-6 by default (the written values to ~1e-12), by ``costs.VEL_EPS`` = 0.05 inside the planner, where
+    by 1e-6 by default (the written values to ~1e-12), by ``cp.VEL_EPS`` = 0.05 inside the planner, where
     a zero velocity (the robot at rest, an expected path that has arrived) or a waypoint on a goal would
     otherwise give gradients of order 1/ε.
 
@@ -125,35 +127,11 @@ def paper_fov(path: jax.Array, observer: jax.Array, has_observer) -> jax.Array:
 def paper_sim_term(path, scene, weights, ctx, config, exact=False):
     """:func:`paper_sim` with the cost table's signature (``sim_form = "paper"``); ``ctx.expected`` is ξ̃^G.
 
-    Norms are smoothed by ``costs.VEL_EPS`` (see :func:`paper_sim`).
+    Norms are smoothed by ``cp.VEL_EPS`` (see :func:`paper_sim`).
     """
-    from legibot_jax import costs
-
-    obs, has_obs = costs.target_observer(scene)
+    obs, has_obs = cp.target_observer(scene)
     return paper_sim(path, ctx.expected, scene.goals, scene.goal_mask, scene.target, obs, has_obs, config.dt,
-                     exact=exact, sharpness=config.vis_sharpness, eps=costs.VEL_EPS)
-
-
-def diner_goals(scene) -> jax.Array:
-    """The table of every observer: the index of the real goal nearest to it. ``() -> (O,)`` int32."""
-    d = _norm(scene.observers[:, None, :2] - scene.goals[None])  # (O, G)
-    return jnp.argmin(jnp.where(scene.goal_mask[None], d, jnp.inf), axis=1)
-
-
-def other_observers(scene) -> jax.Array:
-    """``(O,)`` bool: the real observers other than O* (:func:`legibot_jax.costs.target_observer_index`)."""
-    from legibot_jax import costs
-
-    idx = costs.target_observer_index(scene)
-    return scene.observer_mask & (jnp.arange(scene.observers.shape[0]) != idx)
-
-
-def all_visibility(q: jax.Array, scene, sharpness: float, exact: bool) -> jax.Array:
-    """v_o(q_t) of Eq. 4–5 for every observer slot: ``(T, 2) -> (O, T)`` (padded slots read a harmless FOV)."""
-    from legibot_jax import costs
-
-    obs = scene.observers.at[:, 3].set(jnp.maximum(scene.observers[:, 3], 1e-3))
-    return jax.vmap(lambda o: costs.visibility(q, o, sharpness, exact))(obs)
+                     exact=exact, sharpness=config.vis_sharpness, eps=cp.VEL_EPS)
 
 
 def goal_belief(q: jax.Array, scene, beta: float = 1.0) -> jax.Array:
@@ -161,7 +139,7 @@ def goal_belief(q: jax.Array, scene, beta: float = 1.0) -> jax.Array:
 
     .. math:: P(G\mid q) = \frac{e^{-\beta\Lambda_G(q)}}{\sum_{G'} e^{-\beta\Lambda_{G'}(q)}}
 
-    with :math:`\Lambda_G` of :func:`legibot_jax.costs.observer_log_odds` (Λ_{G*} = 0, uniform prior).
+    with :math:`\Lambda_G` of :func:`legibot_jax.cp.observer_log_odds` (Λ_{G*} = 0, uniform prior).
 
     Args:
         q: ``(T, 2)`` positions.
@@ -171,9 +149,7 @@ def goal_belief(q: jax.Array, scene, beta: float = 1.0) -> jax.Array:
     Returns:
         ``(G, T)``, each column summing to 1 over the real goals (0 on padded slots).
     """
-    from legibot_jax import costs
-
-    lam = costs.observer_log_odds(q, scene)  # (G, T)
+    lam = cp.observer_log_odds(q, scene)  # (G, T)
     is_target = jnp.arange(scene.goals.shape[0]) == scene.target
     real = (scene.goal_mask | is_target)[:, None]
     e = jnp.where(real, jnp.exp(-beta * jnp.where(real, lam, 0.0)), 0.0)
@@ -211,8 +187,6 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
     Returns:
         ``()``.
     """
-    from legibot_jax import costs
-
     c = config.belief_cap
     short = (lambda x: jnp.maximum(x, 0.0)) if exact else (lambda x: 0.02 * jax.nn.softplus(x / 0.02))
     q = path[1:]
@@ -220,8 +194,8 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
     p_star = p[scene.target]  # (T,)
     is_target = jnp.arange(scene.goals.shape[0]) == scene.target
     p0 = 1.0 / jnp.maximum(jnp.sum(scene.goal_mask | is_target), 1)
-    obs, has_obs = costs.target_observer(scene)
-    vis = jnp.where(has_obs, costs.visibility(q, obs, config.vis_sharpness, exact), 1.0)
+    obs, has_obs = cp.target_observer(scene)
+    vis = jnp.where(has_obs, cp.visibility(q, obs, config.vis_sharpness, exact), 1.0)
     step = vis * short(c - p_star) + (1.0 - vis) * short(c - p0)  # (T,)
     if config.observers == "all":
         mine = diner_goals(scene)  # (O,)
@@ -231,5 +205,5 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
         others = other_observers(scene)
         v_all = all_visibility(q, scene, config.vis_sharpness, exact)  # (O, T)
         step = step + jnp.sum(jnp.where(others[:, None], v_all * wrong, 0.0), axis=0) / jnp.maximum(jnp.sum(others), 1)
-    gate = costs.travel_gate(q, scene, exact) * costs.early_weights(q.shape[0], weights.sim_early)
-    return config.belief_scale * costs.walker_gate(scene, ctx.expected[scene.target], config) * jnp.sum(gate * step)
+    gate = cp.travel_gate(q, scene, exact) * cp.early_weights(q.shape[0], weights.sim_early)
+    return config.belief_scale * cp.walker_gate(scene, ctx.expected[scene.target], config) * jnp.sum(gate * step)
