@@ -98,23 +98,11 @@ def se2_invert(T_a_b: tuple[float, float, float]) -> tuple[float, float, float]:
     return -(c * T_a_b[0] + s * T_a_b[1]), -(-s * T_a_b[0] + c * T_a_b[1]), -T_a_b[2]
 
 
-def circle_distance(p: jax.Array, circles: jax.Array) -> jax.Array:
-    """Signed distance from points to circle boundaries.
+def segment_distance(p, segments, *, eps: float = NORM_EPS, xp=jnp):
+    r"""Distance from points to line segments (degenerate segments are points); array-generic.
 
-    Args:
-        p: ``(*, 2)`` points.
-        circles: ``(C, 3)`` rows (x, y, r).
-
-    Returns:
-        ``(*, C)``: ``‖p − c‖ − r`` (negative inside).
-    """
-    dx = p[..., 0, None] - circles[:, 0]
-    dy = p[..., 1, None] - circles[:, 1]
-    return jnp.sqrt(dx * dx + dy * dy + NORM_EPS * NORM_EPS) - circles[:, 2]
-
-
-def segment_distance(p: jax.Array, segments: jax.Array) -> jax.Array:
-    """Unsigned distance from points to line segments (degenerate segments are points).
+    .. math:: d(q, \overline{ab}) = \sqrt{\lVert a + u\,(b - a) - q \rVert^2 + \epsilon^2},\quad
+        u = \operatorname{clip}\Big(\frac{(q - a)\cdot(b - a)}{\lVert b - a\rVert^2}, 0, 1\Big)
 
     Written component-wise (no reductions over the size-2 axis), which keeps
     XLA's CPU fusion intact under ``vmap``.
@@ -122,6 +110,9 @@ def segment_distance(p: jax.Array, segments: jax.Array) -> jax.Array:
     Args:
         p: ``(*, 2)`` points.
         segments: ``(S, 4)`` rows (x1, y1, x2, y2).
+        eps: Smoothing length, m: the default keeps the gradient finite on the segment (the planner);
+            0 is the exact distance (reports, the safety filter).
+        xp: ``jax.numpy`` (default) or ``numpy``.
 
     Returns:
         ``(*, S)`` distances.
@@ -130,36 +121,37 @@ def segment_distance(p: jax.Array, segments: jax.Array) -> jax.Array:
     bx, by = segments[:, 2] - ax, segments[:, 3] - ay
     px = p[..., 0, None] - ax
     py = p[..., 1, None] - ay
-    denom = jnp.maximum(bx * bx + by * by, 1e-12)
-    t = jnp.clip((px * bx + py * by) / denom, 0.0, 1.0)
+    denom = xp.maximum(bx * bx + by * by, 1e-12)
+    t = xp.clip((px * bx + py * by) / denom, 0.0, 1.0)
     dx = px - t * bx
     dy = py - t * by
-    return jnp.sqrt(dx * dx + dy * dy + NORM_EPS * NORM_EPS)
+    return xp.sqrt(dx * dx + dy * dy + eps * eps)
 
 
-def grid_distance(p: jax.Array, sdf: jax.Array, origin: jax.Array, resolution: jax.Array) -> jax.Array:
-    """Bilinear sample of a signed distance grid (differentiable; clamped at the border).
+def grid_distance(p, sdf, origin, resolution, *, xp=jnp):
+    """Bilinear sample of a signed distance grid (differentiable; clamped at the border); array-generic.
 
     Args:
         p: ``(*, 2)`` world points.
         sdf: ``(H, W)`` distances; row i at y = origin_y + i·res, column j at x = origin_x + j·res.
         origin: ``(2,)`` world xy of cell (0, 0)'s centre.
         resolution: cell size, m.
+        xp: ``jax.numpy`` (default) or ``numpy``.
 
     Returns:
         ``(*)`` interpolated distances, m.
     """
     h, w = sdf.shape
-    u = jnp.clip((p[..., 0] - origin[0]) / resolution, 0.0, w - 1.0)
-    v = jnp.clip((p[..., 1] - origin[1]) / resolution, 0.0, h - 1.0)
-    j0 = jnp.clip(jnp.floor(u), 0, max(w - 2, 0)).astype(jnp.int32)
-    i0 = jnp.clip(jnp.floor(v), 0, max(h - 2, 0)).astype(jnp.int32)
+    u = xp.clip((p[..., 0] - origin[0]) / resolution, 0.0, w - 1.0)
+    v = xp.clip((p[..., 1] - origin[1]) / resolution, 0.0, h - 1.0)
+    j0 = xp.clip(xp.floor(u), 0, max(w - 2, 0)).astype(xp.int32)
+    i0 = xp.clip(xp.floor(v), 0, max(h - 2, 0)).astype(xp.int32)
     fu = u - j0
     fv = v - i0
     # the four corners in one gather: (i0, j0), (i0, j0+1), (i0+1, j0), (i0+1, j0+1) of the flat grid
     di, dj = min(1, h - 1), min(1, w - 1)
-    corner = jnp.array([0, dj, di * w, di * w + dj], jnp.int32)
-    c = jnp.take(sdf.reshape(-1), (i0 * w + j0)[..., None] + corner, mode="clip")  # (*, 4)
+    corner = xp.asarray([0, dj, di * w, di * w + dj], dtype=xp.int32)
+    c = xp.take(sdf.reshape(-1), (i0 * w + j0)[..., None] + corner, mode="clip")  # (*, 4)
     top = c[..., 0] * (1 - fu) + c[..., 1] * fu
     bot = c[..., 2] * (1 - fu) + c[..., 3] * fu
     return top * (1 - fv) + bot * fv

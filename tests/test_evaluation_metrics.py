@@ -115,3 +115,19 @@ def test_jerk_of_a_cubic():
     traj = np.c_[t, x, np.zeros_like(t), np.zeros_like(t)]
     j = jerk_series(traj)
     assert np.median(j) == pytest.approx(3.0, rel=1e-6)
+
+
+def test_min_clearance_is_the_loops_clearance_walkers_included():
+    # issue 13: the evaluator's min_clearance is the run's (legibot_jax.obstacles.clearance): the
+    # static map and the walking people at each sample's time; seated observers are min_person_distance.
+    from legibot_jax.stack.loop import clearance_at
+
+    people = [{"name": "walker", "radius": 0.3, "waypoints": [[0.0, 5.0, 3.0], [10.0, 5.0, -3.0]]}]
+    scn = scene(people=people, obstacles={"circles": [[2.0, 2.0, 0.5]]})
+    traj = polyline_trajectory([[0, 0], [10.0, 0]], speed=1.0, dt=0.05)   # meets the walker at (5, 0), t = 5 s
+    c = obstacle_clearance(scn, traj)
+    loop = np.array([clearance_at(scn, row[1:3], row[0]) for row in traj])
+    np.testing.assert_allclose(c, loop, atol=1e-12)
+    m = navigation_metrics(scn, traj)
+    assert m["min_clearance"] == pytest.approx(loop.min()) and m["min_clearance"] < -0.5
+    assert m["collision"] and m["min_person_distance"] == pytest.approx(m["min_clearance"], abs=1e-9)

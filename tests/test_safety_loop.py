@@ -190,3 +190,66 @@ def test_atomic_writes_refuse_non_regular_targets(tmp_path):
             raise RuntimeError("writer failed")
     write_json(tmp_path / "ok.json", {"a": 1})
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.json"]
+
+
+# ---- one clearance against one definition of the obstacles (issue 13) ------------------------------
+
+def _scenario_with_everything():
+    from legibot_jax.scenario import parse_scenario
+
+    scn = parse_scenario({
+        "name": "clear", "robot": {"xy": [0.0, 0.0], "radius": 0.3, "arrive_distance": 0.5},
+        "goals": [{"name": "G", "xy": [6.0, 0.0], "target": True}],
+        "observers": [{"name": "O", "xy": [3.0, 2.5], "heading_deg": -90.0, "fov_deg": 120.0, "target": True}],
+        "obstacles": {"circles": [[3.0, -1.5, 0.4]], "segments": [[-1.0, 3.5, 7.0, 3.5]]},
+        "people": [{"name": "w", "radius": 0.25, "waypoints": [[0.0, 5.0, -2.0], [10.0, 5.0, 2.0]]}]})
+    return scn
+
+
+def test_the_one_clearance_counts_the_static_map_and_the_walkers_at_their_time():
+    from legibot_jax.obstacles import clearance, scenario_obstacles
+    from legibot_jax.stack.loop import clearance_at
+
+    scn = _scenario_with_everything()
+    q = np.array([[3.0, 0.0], [5.0, 0.0], [5.0, 0.0]])
+    t = np.array([0.0, 0.0, 5.0])
+    c = clearance(scn, q, t)
+    assert c[0] == pytest.approx(1.5 - 0.4 - 0.3)            # the table
+    assert c[1] == pytest.approx(2.0 - 0.25 - 0.3)           # the walker, 2 m away at t = 0
+    assert c[2] == pytest.approx(0.0 - 0.25 - 0.3)           # ... and on the robot at t = 5 s
+    assert clearance(scn, q).tolist() == pytest.approx([0.8, 1.8, 1.8], abs=1e-9)  # the static map alone
+    for qi, ti, ci in zip(q, t, c):                         # the loop's check is the same function
+        assert clearance_at(scn, qi, ti) == pytest.approx(ci, abs=1e-12)
+    # the observers only where asked (the collision check): the seated body at (3, 2.5), r = 0.3
+    assert clearance(scn, np.array([3.0, 1.6]), 0.0, observer_radius=0.3) == pytest.approx(0.9 - 0.3 - 0.3)
+    assert clearance(scn, np.array([3.0, 1.6]), 0.0) == pytest.approx(3.5 - 1.6 - 0.3)   # the wall
+    obs = scenario_obstacles(scn, 5.0, observer_radius=0.3)
+    assert obs.circles.shape == (3, 3) and obs.circle_vel[2].tolist() == pytest.approx([0.0, 0.4])
+
+
+def test_disc_clearance_is_the_same_in_numpy_and_jax_with_a_grid_and_masks():
+    import jax.numpy as jnp
+
+    from legibot_jax.obstacles import Obstacles as O2
+    from legibot_jax.obstacles import disc_clearance as dc2
+
+    assert O2 is Obstacles and dc2 is disc_clearance        # the safety filter re-exports the one kernel
+    rng = np.random.default_rng(0)
+    sdf = rng.uniform(0.0, 2.0, (7, 9))
+    obs = Obstacles(np.array([[1.0, 1.0, 0.3], [9.0, 9.0, 5.0]]), np.array([[0.2, 0.0], [0.0, 0.0]]),
+                    np.array([[0.0, 2.0, 3.0, 2.0], [9.0, 9.0, 9.0, 9.5]]), (sdf, np.array([-1.0, -1.0]), 0.5),
+                    circle_mask=np.array([True, False]), segment_mask=np.array([True, False]))
+    pts = rng.uniform(-1.0, 4.0, (50, 2))
+    times = rng.uniform(0.0, 2.0, 50)
+    want = disc_clearance(pts, times, obs, 0.25)
+    got = disc_clearance(jnp.asarray(pts, jnp.float32), jnp.asarray(times, jnp.float32),
+                         obs._replace(circle_mask=jnp.asarray(obs.circle_mask), segment_mask=jnp.asarray(obs.segment_mask)),
+                         0.25, xp=jnp)
+    np.testing.assert_allclose(np.asarray(got), want, atol=2e-5)
+    # by hand: the unmasked circle moving at its velocity, the unmasked wall, the bilinear grid
+    circ = np.hypot(pts[:, 0] - (1.0 + 0.2 * times), pts[:, 1] - 1.0) - 0.3
+    wall = np.hypot(pts[:, 0] - np.clip(pts[:, 0], 0.0, 3.0), pts[:, 1] - 2.0)
+    from scipy.ndimage import map_coordinates
+
+    grid = map_coordinates(sdf, [np.clip((pts[:, 1] + 1) / 0.5, 0, 6), np.clip((pts[:, 0] + 1) / 0.5, 0, 8)], order=1)
+    np.testing.assert_allclose(want, np.minimum(np.minimum(circ, wall), grid) - 0.25, atol=1e-9)

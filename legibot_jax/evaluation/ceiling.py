@@ -28,7 +28,9 @@ import numpy as np
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation._inputs import positive, prior_vector
 from legibot_jax.evaluation.legibility import EQ11_WEIGHTS, PARTIAL_ENDS, legibility_score
-from legibot_jax.evaluation.metrics import point_clearance
+from legibot_jax.evaluation.observer import check_model, cost_to_go, observer_headings
+from legibot_jax.geometry import wrap_angle
+from legibot_jax.obstacles import clearance
 
 
 def belief_ceiling(scenario, beta: float = 1.0, prior=None) -> float:
@@ -109,7 +111,7 @@ def _candidate_paths(scenario, reference_length, path_budget, samples, seed, pro
     for c in range(0, len(pts), 4096):  # in chunks: (chunk, 80, obstacles) distances
         sl = slice(c, c + 4096)
         dense = _along(pts[sl], cum[sl], np.linspace(0.0, 1.0, 80)[None] * length[sl, None])  # (chunk, 80, 2)
-        clear = point_clearance(scenario, dense.reshape(-1, 2)).reshape(dense.shape[:2])
+        clear = clearance(scenario, dense.reshape(-1, 2)).reshape(dense.shape[:2])
         ok[sl] = (clear.min(-1) >= 0.0) & \
             ~(np.linalg.norm(dense[:, :-3] - goals[k], axis=-1) < 0.85 * arrive).any(-1)
     return pts[ok], cum[ok], length[ok]
@@ -122,7 +124,7 @@ def legibility_ceiling(scenario, reference_length: float, *, path_budget: float 
     Candidates are three-segment paths S → w₁ → w₂ → E with E within the arrival distance of G*,
     w₁ near the start and w₂ near G* (uniform in boxes of half the start–target distance), no longer
     than ``path_budget × reference_length``, keeping the robot's disc clear of the static obstacles
-    (:func:`~legibot_jax.evaluation.metrics.point_clearance`, checked at 80 points) and not arriving
+    (:func:`~legibot_jax.obstacles.clearance` to the static map, checked at 80 points) and not arriving
     early. The observer's belief is read at 25/50/75 % of the arc length (constant speed). The best
     candidates are then scored by
     :func:`~legibot_jax.evaluation.legibility.legibility_score` on a sampled trajectory.
@@ -216,9 +218,6 @@ def gated_ceilings(scenario, reference_length: float, *, models=("dragan",), pat
     Raises:
         InputError: a bad reference length, budget, sample count, ``points`` or model.
     """
-    from legibot_jax.evaluation.observer import check_model, cost_to_go, observer_headings
-    from legibot_jax.geometry import wrap_angle
-
     for m in models:
         check_model(m)
     if not isinstance(points, int) or points < 5 or (points - 1) % 4:

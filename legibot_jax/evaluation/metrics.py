@@ -12,6 +12,7 @@ import numpy as np
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation._inputs import as_trajectory, positive
 from legibot_jax.evaluation.observer import in_field_of_view
+from legibot_jax.obstacles import clearance
 
 #: Hall's proxemic radii used for the intrusion percentages, m (gap between the bodies).
 INTIMATE_DISTANCE = 0.45
@@ -24,60 +25,32 @@ PATH_SPACING = 0.05
 _MIN_STEP = 1e-4
 
 
-def _segment_distance(p: np.ndarray, seg: np.ndarray) -> np.ndarray:
-    """Distance from points ``(T, 2)`` to segments ``(S, 4)``: ``(T, S)``."""
-    a, b = seg[None, :, :2], seg[None, :, 2:]
-    ab = b - a
-    ap = p[:, None, :] - a
-    den = np.maximum(np.sum(ab * ab, axis=-1), 1e-18)
-    u = np.clip(np.sum(ap * ab, axis=-1) / den, 0.0, 1.0)
-    return np.linalg.norm(ap - u[..., None] * ab, axis=-1)
-
-
-def _grid_distance(p: np.ndarray, grid) -> np.ndarray:
-    """Bilinear lookup of a distance grid ``(sdf (H, W), origin_centre (2,), resolution)`` at ``(T, 2)``."""
-    sdf, origin, res = grid
-    sdf = np.asarray(sdf, dtype=np.float64)
-    h, w = sdf.shape
-    fx = np.clip((p[:, 0] - origin[0]) / res, 0.0, w - 1.0)
-    fy = np.clip((p[:, 1] - origin[1]) / res, 0.0, h - 1.0)
-    x0, y0 = np.minimum(np.floor(fx).astype(int), max(w - 2, 0)), np.minimum(np.floor(fy).astype(int), max(h - 2, 0))
-    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
-    ax, ay = fx - x0, fy - y0
-    top = sdf[y0, x0] * (1 - ax) + sdf[y0, x1] * ax
-    bot = sdf[y1, x0] * (1 - ax) + sdf[y1, x1] * ax
-    return top * (1 - ay) + bot * ay
-
-
 def obstacle_clearance(scenario, trajectory) -> np.ndarray:
-    r"""Clearance of the robot's disc to the static obstacles at each sample, m (negative: overlap).
+    r"""Clearance of the robot's disc to the scenario's obstacles at each sample, m (negative: overlap).
 
     .. math::
 
-        c(t) = \min\Big(\min_i \lVert q - c_i\rVert - r_i,\; \min_j d(q, s_j),\; \mathrm{sdf}(q)\Big) - r_{robot}
+        c(t) = \min\Big(\min_i \lVert q - c_i\rVert - r_i,\; \min_j d(q, s_j),\; \mathrm{sdf}(q),\;
+               \min_p \lVert q - x_p(t)\rVert - r_p\Big) - r_{robot}
 
-    over the circles :math:`(c_i, r_i)`, wall segments :math:`s_j` and, when the scenario has a map,
-    its distance grid (bilinear). ``inf`` where there are no obstacles.
+    over the circles :math:`(c_i, r_i)`, wall segments :math:`s_j`, the map's distance grid (bilinear)
+    and the walking people at the sample's time: :func:`legibot_jax.obstacles.clearance`, the one the
+    closed loop's ``min_clearance`` uses. Seated observers are not obstacles here (their gap is
+    :func:`people_gaps`). ``inf`` where there are no obstacles.
 
     Returns:
         ``(T,)`` clearances.
     """
-    return point_clearance(scenario, as_trajectory(trajectory)[:, 1:3])
+    traj = as_trajectory(trajectory)
+    return clearance(scenario, traj[:, 1:3], traj[:, 0])
 
 
 def point_clearance(scenario, points: np.ndarray) -> np.ndarray:
-    """:func:`obstacle_clearance` at bare positions: ``(N, 2)`` points → ``(N,)`` clearances, m."""
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    d = np.full(len(p), np.inf)
-    circles = np.asarray(scenario.circles, dtype=np.float64).reshape(-1, 3)
-    if len(circles):
-        d = np.minimum(d, (np.linalg.norm(p[:, None] - circles[None, :, :2], axis=-1) - circles[None, :, 2]).min(1))
-    segs = np.asarray(scenario.segments, dtype=np.float64).reshape(-1, 4)
-    if len(segs):
-        d = np.minimum(d, _segment_distance(p, segs).min(axis=1))
-    if scenario.grid is not None:
-        d = np.minimum(d, _grid_distance(p, scenario.grid))
-    return d - float(scenario.robot.radius)
+    """Clearance to the static map alone at bare positions (no time, so no walkers): ``(N, 2)`` → ``(N,)``, m.
+
+    :func:`legibot_jax.obstacles.clearance` with ``times=None``.
+    """
+    return clearance(scenario, np.asarray(points, dtype=np.float64).reshape(-1, 2))
 
 
 def people_gaps(scenario, trajectory, observer_radius: float = 0.3) -> np.ndarray:
@@ -224,7 +197,9 @@ def navigation_metrics(scenario, trajectory, *, intimate: float = INTIMATE_DISTA
       :math:`\sum_i |\operatorname{wrap}(\phi_{i+1} - \phi_i)| / \ell`, with :math:`\phi_i` the directions of
       the path resampled every 5 cm (:func:`travel_directions`) (a holonomic base needs no turning
       on a straight path, so all of it is "unnecessary" in Guzzi et al.'s sense).
-    * ``min_clearance`` (m): minimum of :func:`obstacle_clearance` (``None`` without obstacles).
+    * ``min_clearance`` (m): minimum of :func:`obstacle_clearance`, the clearance to the scenario's
+      obstacles (static map and walking people; :mod:`legibot_jax.obstacles`), the same quantity as
+      ``run.json``'s ``min_clearance`` (``None`` without obstacles).
     * ``min_person_distance`` (m): minimum body-to-body gap to any person (:func:`people_gaps`);
       ``None`` without people.
     * ``intrusion_intimate_pct`` / ``intrusion_personal_pct`` (%): share of samples at which the gap
@@ -260,11 +235,11 @@ def navigation_metrics(scenario, trajectory, *, intimate: float = INTIMATE_DISTA
     phi, _ = travel_directions(traj)
     turning = float(np.abs(np.diff(np.unwrap(phi))).sum()) if len(phi) > 1 else 0.0
 
-    clearance = obstacle_clearance(scenario, traj)
+    clear = obstacle_clearance(scenario, traj)
     gaps = people_gaps(scenario, traj, observer_radius=observer_radius)
     nearest = gaps.min(axis=1) if gaps.shape[1] else None
     person_collision = bool(gaps.shape[1] and np.any(gaps < 0))  # contact with anyone, seated or walking
-    min_clear = float(clearance.min()) if np.isfinite(clearance.min()) else None
+    min_clear = float(clear.min()) if np.isfinite(clear.min()) else None
     collision = bool((min_clear is not None and min_clear < 0) or person_collision)
     jerk = jerk_series(traj)
     vis = in_field_of_view(scenario, traj) if scenario.observers else None

@@ -35,6 +35,7 @@ from scipy.sparse import csgraph
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation._inputs import as_trajectory, positive, prior_vector
 from legibot_jax.geometry import wrap_angle
+from legibot_jax.obstacles import clearance
 
 
 def observer_index(scenario, observer=None) -> int:
@@ -176,7 +177,7 @@ class GeodesicField:
     .. math:: V_G(x) = \min_{y:\ \lVert y - G\rVert \le d_{arrive}} \big(\ell_{free}(x, y) + \lVert y - G\rVert\big)
 
     with :math:`\ell_{free}` the shortest path of the robot's centre that keeps its disc clear of the static
-    obstacles (circles, walls, the map; :func:`~legibot_jax.evaluation.metrics.point_clearance` ≥ 0 at the
+    obstacles (circles, walls, the map; :func:`~legibot_jax.obstacles.clearance` ≥ 0 at the
     cell centres). A goal is a table's centre, inside an obstacle, so paths end anywhere in the arrival
     disc and add the straight distance from there. Computed by Dijkstra over the 16-neighbourhood of a
     grid of :data:`GEODESIC_RESOLUTION` cells (within 2.7 % of the Euclidean length in open space) from
@@ -191,8 +192,6 @@ class GeodesicField:
     """
 
     def __init__(self, scenario, resolution: float = GEODESIC_RESOLUTION, margin: float = 1.0):
-        from legibot_jax.evaluation.metrics import point_clearance
-
         goals = np.array([g.xy for g in scenario.goals], dtype=np.float64).reshape(-1, 2)
         pts = [goals, np.asarray(scenario.robot.xy, float).reshape(1, 2)]
         pts += [np.array([o.xy for o in scenario.observers]).reshape(-1, 2)]
@@ -207,7 +206,7 @@ class GeodesicField:
         xs, ys = lo[0] + resolution * np.arange(w), lo[1] + resolution * np.arange(h)
         cx, cy = np.meshgrid(xs, ys)  # (H, W)
         centres = np.c_[cx.ravel(), cy.ravel()]
-        free = point_clearance(scenario, centres) >= 0.0  # (H·W,)
+        free = clearance(scenario, centres) >= 0.0  # (H·W,): the static map
         n = h * w
         idx = np.arange(n).reshape(h, w)
         rows, cols, vals = [], [], []

@@ -15,7 +15,8 @@ for one control step, then brakes as hard as the limits allow (a command of zero
 at every step of that rollout, with :math:`c_0` the clearance now (so that a robot that is already
 closer than ``margin``, e.g. because a person stepped up to it, may move away or slide along, but never
 closer). Obstacles are the static circles, wall segments and distance grid, and people's bodies where
-they are now. The largest safe scale is sent; when none is safe (a person walks into the robot), the
+they are now; the clearance is the package's one :func:`~legibot_jax.obstacles.disc_clearance`
+(re-exported here with :class:`~legibot_jax.obstacles.Obstacles`). The largest safe scale is sent; when none is safe (a person walks into the robot), the
 candidate with the largest worst-case clearance is sent, which is braking.
 
 People are checked where they stand, not where they are predicted to walk: avoiding a walker is the
@@ -40,102 +41,24 @@ answer) and the final choice, an ``argmax`` under ``where``.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
-
+import jax
 import numpy as np
+
+from legibot_jax.obstacles import PERSON_RADIUS, Obstacles, disc_clearance, scenario_obstacles
+from legibot_jax.robot.controller import clamp_twist
+from legibot_jax.robot.sim_base import integrate_twist
+
+__all__ = ["PERSON_RADIUS", "SAFETY_MARGIN", "SAFETY_SCALES", "Obstacles", "SafetyFilter", "braking_steps",
+           "clamp_commands", "disc_clearance", "integrate", "safe_command", "stopping_rollout"]
 
 #: Scales of the requested linear velocity tried by :func:`safe_command`, largest first.
 SAFETY_SCALES = (1.0, 0.75, 0.5, 0.3, 0.15, 0.0)
 #: Default clearance the filter keeps between the robot's disc and any obstacle or person, m.
 SAFETY_MARGIN = 0.05
-#: Body radius of a person (seated observer or walker) when no radius is known, m.
-PERSON_RADIUS = 0.3
-
-
-class Obstacles(NamedTuple):
-    """What the robot must not touch, in the world frame at time 0 of a rollout.
-
-    The numpy callers pass exactly the obstacles there are; a traced (``jax.numpy``) caller passes
-    fixed-capacity arrays and the masks of the slots in use.
-
-    Attributes:
-        circles: ``(N, 3)`` rows (x, y, r): tables, posts, people's bodies.
-        circle_vel: ``(N, 2)`` velocity of each circle (0 for static ones), m/s.
-        segments: ``(S, 4)`` wall segments (x1, y1, x2, y2).
-        grid: ``None`` or ``(sdf (H, W), origin_centre (2,), resolution)`` distance grid of a map (numpy only).
-        circle_mask: ``None`` (every row counts) or ``(N,)`` bool.
-        segment_mask: ``None`` (every row counts) or ``(S,)`` bool.
-    """
-
-    circles: np.ndarray
-    circle_vel: np.ndarray
-    segments: np.ndarray
-    grid: tuple | None = None
-    circle_mask: np.ndarray | None = None
-    segment_mask: np.ndarray | None = None
-
-
-def segment_distance(p, seg, xp=np):
-    r"""Distance from points ``(M, 2)`` to segments ``(S, 4)``: ``(M, S)`` (array-generic).
-
-    .. math:: d(q, \overline{ab}) = \lVert a + u\,(b - a) - q \rVert,\quad
-        u = \operatorname{clip}\Big(\frac{(q - a)\cdot(b - a)}{\lVert b - a\rVert^2}, 0, 1\Big)
-    """
-    a, b = seg[None, :, :2], seg[None, :, 2:]
-    ab = b - a
-    ap = p[:, None, :] - a
-    den = xp.maximum(xp.sum(ab * ab, axis=-1), 1e-18)
-    u = xp.clip(xp.sum(ap * ab, axis=-1) / den, 0.0, 1.0)
-    r = ap - u[..., None] * ab
-    return xp.sqrt(xp.sum(r * r, axis=-1))
-
-
-def disc_clearance(points, times, obstacles: Obstacles, radius: float, xp=np):
-    r"""Clearance of a disc of ``radius`` at ``points`` (``(..., 2)``) at ``times`` (``(...)`` s from now).
-
-    .. math:: c(q, t) = \min\big(\min_i \lVert q - (c_i + t\,v_i)\rVert - r_i,\ \min_j d(q, s_j),\
-        \mathrm{sdf}(q)\big) - r
-
-    Circles move at their velocity; segments and the grid are static; masked rows do not count.
-    ``inf`` without obstacles. Array-generic (``xp`` is ``numpy`` or ``jax.numpy``; the grid is numpy only).
-
-    Returns:
-        ``(...)`` clearances, m (negative: overlap).
-    """
-    f = np.float64 if xp is np else None
-    p = xp.asarray(points, dtype=f)
-    shape = p.shape[:-1]
-    p = p.reshape(-1, 2)
-    tt = xp.broadcast_to(xp.asarray(times, dtype=f), shape).reshape(-1)
-    d = xp.full((p.shape[0],), xp.inf, dtype=p.dtype)
-    c = xp.asarray(obstacles.circles, dtype=f).reshape(-1, 3)
-    if c.shape[0]:
-        cv = xp.asarray(obstacles.circle_vel, dtype=f).reshape(-1, 2)
-        centre = c[None, :, :2] + tt[:, None, None] * cv[None]
-        r = p[:, None] - centre
-        dc = xp.sqrt(xp.sum(r * r, axis=-1)) - c[None, :, 2]
-        if obstacles.circle_mask is not None:
-            dc = xp.where(obstacles.circle_mask[None], dc, xp.inf)
-        d = xp.minimum(d, xp.min(dc, axis=1))
-    s = xp.asarray(obstacles.segments, dtype=f).reshape(-1, 4)
-    if s.shape[0]:
-        ds = segment_distance(p, s, xp)
-        if obstacles.segment_mask is not None:
-            ds = xp.where(obstacles.segment_mask[None], ds, xp.inf)
-        d = xp.minimum(d, xp.min(ds, axis=1))
-    if obstacles.grid is not None:
-        if xp is not np:
-            raise NotImplementedError("a map grid in the traced safety filter")
-        from legibot_jax.evaluation.metrics import _grid_distance
-
-        d = np.minimum(d, _grid_distance(p, obstacles.grid))
-    return (d - radius).reshape(shape)
 
 
 def clamp_commands(cmd, prev, limits, dt: float, xp=np):
     """:func:`~legibot_jax.robot.controller.clamp_twist` on a batch: ``(..., 3)`` (vx, vy, ω) → clamped."""
-    from legibot_jax.robot.controller import clamp_twist
-
     f = np.float64 if xp is np else None
     cmd, prev = xp.broadcast_arrays(xp.asarray(cmd, dtype=f), xp.asarray(prev, dtype=f))
     return xp.moveaxis(clamp_twist(xp.moveaxis(cmd, -1, 0), xp.moveaxis(prev, -1, 0), dt, limits, xp), 0, -1)
@@ -150,8 +73,6 @@ def integrate(xy, yaw, cmd, dt: float, xp=np):
     Returns:
         The new ``xy`` and ``yaw``.
     """
-    from legibot_jax.robot.sim_base import integrate_twist
-
     xy1, yaw1 = integrate_twist(xp.moveaxis(xy, -1, 0), yaw, xp.moveaxis(cmd, -1, 0), dt, xp)
     return xp.moveaxis(xy1, 0, -1), yaw1
 
@@ -191,7 +112,6 @@ def stopping_rollout(xy, yaw, cmds, limits, dt: float, xp=np):
             state = step(state)
             out.append(state[0])
         return np.stack(out, axis=1)
-    import jax
 
     def body(state, _):
         state = step(state)
@@ -295,16 +215,15 @@ class SafetyFilter:
 
     def obstacles(self, t: float) -> Obstacles:
         """The obstacles at time ``t``: static map plus the latest people, advanced to ``t``."""
-        scn = self.scenario
-        circles = np.asarray(scn.circles, dtype=np.float64).reshape(-1, 3)
-        vel = np.zeros((len(circles), 2))
+        static = scenario_obstacles(self.scenario)  # the static map (walkers come from /humans)
+        circles, vel = static.circles, static.circle_vel
         humans = self.bus.latest("/humans") if self.bus is not None else None
         if humans is not None and len(humans.xy):
             hv = np.asarray(humans.vel, dtype=np.float64).reshape(-1, 2)
             hxy = np.asarray(humans.xy, dtype=np.float64).reshape(-1, 2) + max(0.0, t - humans.stamp) * hv
             circles = np.concatenate([circles, np.c_[hxy, np.full(len(hxy), self.person_radius)]])
             vel = np.concatenate([vel, hv if self.predict_people else np.zeros_like(hv)])
-        return Obstacles(circles, vel, np.asarray(scn.segments, dtype=np.float64).reshape(-1, 4), scn.grid)
+        return static._replace(circles=circles, circle_vel=vel)
 
     def filter(self, t: float, odom, cmd: tuple, prev: tuple) -> tuple[float, float, float]:
         """The command to send instead of ``cmd`` (robot frame), given the pose in ``odom``."""

@@ -19,7 +19,8 @@ from legibot_jax.planner import LegibilityPlanner
 from legibot_jax.robot.sim_base import SimulatedBase
 from legibot_jax.robot.controller import TrajectoryController
 from legibot_jax.robot.limits import RobotLimits
-from legibot_jax.robot.safety import PERSON_RADIUS, Obstacles, SafetyFilter, disc_clearance
+from legibot_jax.obstacles import PERSON_RADIUS, Obstacles, clearance, scenario_obstacles
+from legibot_jax.robot.safety import SafetyFilter
 from legibot_jax.scenario import Scenario
 from legibot_jax.stack.nodes import ControllerNode, PlannerNode, WorldNode
 from legibot_jax.stack.bus import Bus
@@ -156,31 +157,24 @@ class RunResult:
 
 def ground_truth_obstacles(scenario: Scenario, t: float, observer_radius: float | None = PERSON_RADIUS
                            ) -> Obstacles:
-    """Everything the robot must not touch at time ``t``, from the scenario (not from the planner's scene).
+    """Everything the robot must not touch at time ``t``: :func:`legibot_jax.obstacles.scenario_obstacles`.
 
-    Static circles, walls and the map grid; the observers as bodies of ``observer_radius`` (the
-    evaluation's convention; None leaves them out); the moving people at their position and velocity at ``t``.
+    The scenario's obstacles (static map and walking people at ``t``) plus, by default, the observers
+    as bodies of ``observer_radius`` (None leaves them out).
     """
-    pxy, pvel, prad = scenario.people_at(t)
-    oxy = np.array([o.xy for o in scenario.observers], dtype=float).reshape(-1, 2)
-    if observer_radius is None:
-        oxy = oxy[:0]
-    circles = np.concatenate([np.asarray(scenario.circles, float).reshape(-1, 3),
-                              np.c_[oxy, np.full(len(oxy), observer_radius)], np.c_[pxy, prad]])
-    vel = np.concatenate([np.zeros((len(scenario.circles) + len(oxy), 2)), pvel.reshape(-1, 2)])
-    return Obstacles(circles, vel, np.asarray(scenario.segments, float).reshape(-1, 4), scenario.grid)
+    return scenario_obstacles(scenario, t, observer_radius=observer_radius)
 
 
 def clearance_at(scenario: Scenario, xy: np.ndarray, t: float, *, observers: bool = False) -> float:
-    """Clearance (m) of the robot's disc at ``xy`` at time ``t`` to walls, circles, the map and moving people.
+    """Clearance (m) of the robot's disc at ``xy`` at time ``t``: :func:`legibot_jax.obstacles.clearance`.
 
-    With ``observers=True`` the observers count too, as bodies of radius 0.3 m: that is the loop's
-    collision check (``clearance < 0`` is a collision), while ``min_clearance`` of a run is the one
-    without them (``None`` in a scene without obstacles). Both use the scenario's ground truth only, so
-    they are independent of the planner, its weights and its capacities.
+    That is the clearance to the scenario's obstacles (walls, circles, the map and walking people), the
+    one ``min_clearance`` of a run reports (``None`` in a scene without obstacles). With
+    ``observers=True`` the observers count too, as bodies of radius 0.3 m: that is the loop's collision
+    check (``clearance < 0`` is a collision). Both use the scenario's ground truth only, so they are
+    independent of the planner, its weights and its capacities.
     """
-    obstacles = ground_truth_obstacles(scenario, t, PERSON_RADIUS if observers else None)
-    return float(disc_clearance(np.asarray(xy, float), np.zeros(()), obstacles, scenario.robot.radius))
+    return float(clearance(scenario, np.asarray(xy, float), t, observer_radius=PERSON_RADIUS if observers else None))
 
 
 class DeadlineWarning(RuntimeWarning):
