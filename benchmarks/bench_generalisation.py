@@ -31,7 +31,6 @@ from pathlib import Path
 
 import numpy as np
 
-PAPER = ("restaurant-s1-target0", "restaurant-s1-target1", "restaurant-s2-target0", "restaurant-s2-target1")
 MODELS = ("dragan", "geodesic")
 HEADROOM = 0.02
 SLACK = 0.02
@@ -349,7 +348,9 @@ def main(argv=None) -> int:
         over[k] = float(v)
     form_kw = {k: v for k, v in (("sim_form", args.sim_form), ("observers", args.observers),
                                  ("belief_scale", args.scale), ("belief_cap", args.enough)) if v is not None}
-    keys = [] if args.no_paper else list(PAPER)
+    from legibot_jax.scenario import restaurant_scenarios  # the paper's four (imported here, like the others)
+
+    keys = [] if args.no_paper else list(restaurant_scenarios())
     keys += [(args.seed, i) for i in range(args.start, args.start + args.n)]
     reuse = {}
     if args.reuse:

@@ -15,7 +15,7 @@ from legibot_jax.evaluation import evaluate_run
 from legibot_jax.evaluation.ceiling import belief_ceiling, legibility_ceiling
 from legibot_jax.sim import simulate
 
-RESTAURANT = ("restaurant-s1-target0", "restaurant-s1-target1", "restaurant-s2-target0", "restaurant-s2-target1")
+RESTAURANT = lj.scenario.restaurant_scenarios()
 
 
 def run() -> list[dict]:

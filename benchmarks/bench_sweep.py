@@ -34,7 +34,7 @@ def _throughput(batches: int, batch: int, devices=None) -> dict:
     import numpy as np
 
     import legibot_jax as lj
-    from legibot_jax.sweep import run_batches
+    from legibot_jax.batching import run_batches
 
     scn = lj.load_scenario(SCENARIO)
     cfg = scn.config

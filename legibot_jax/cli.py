@@ -21,7 +21,7 @@ COMMAND_MODULES = (
     "legibot_jax.evaluation.commands",
     "legibot_jax.robot.commands",
     "legibot_jax.ros2.commands",
-    "legibot_jax.sweep_commands",
+    "legibot_jax.sweep.commands",
     "legibot_jax.perception.commands",
 )
 

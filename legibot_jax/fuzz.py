@@ -7,6 +7,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from tqdm.auto import tqdm
 
 from legibot_jax.optimize import plan_step
 from legibot_jax.scenario import make_scene
@@ -91,11 +92,7 @@ def fuzz_planner(n: int, *, seed: int = 0, batch: int = 256, config: PlannerConf
     nonfinite = fallback = 0
     done = 0
     elapsed = 0.0
-    bar = None
-    if progress:
-        from legibot_jax.progress import Progress
-
-        bar = Progress(-(-n // batch), "fuzz").__enter__()
+    bar = tqdm(total=-(-n // batch), desc="fuzz", unit="batch", disable=not progress, dynamic_ncols=True)
     while done < n:
         k = min(batch, n - done)
         scenes = stack_scenes([random_scene(rng, config) for _ in range(batch)])  # fixed batch: one compile
@@ -109,10 +106,9 @@ def fuzz_planner(n: int, *, seed: int = 0, batch: int = 256, config: PlannerConf
         nonfinite += int(np.sum(~finite))
         fallback += int(np.sum(np.asarray(plans.status)[:k] == Status.NONFINITE_FALLBACK))
         done += k
-        if bar:
-            bar.update(1, f"{done}/{n} scenes, {nonfinite} non-finite")
-    if bar:
-        bar.__exit__(None, None, None)
+        bar.set_postfix_str(f"{done}/{n} scenes, {nonfinite} non-finite", refresh=False)
+        bar.update(1)
+    bar.close()
     timed = max(done - batch, 1)
     return {"n": done, "nonfinite": nonfinite, "fallback": fallback, "seconds": elapsed,
             "rate": timed / elapsed if elapsed > 0 else float("nan")}

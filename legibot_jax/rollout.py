@@ -48,6 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from legibot_jax.batching import resolve_devices, shard_batch
 from legibot_jax.errors import CapacityError, InputError
 from legibot_jax.geometry import wrap_angle
 from legibot_jax.optimize import plan_step
@@ -639,8 +640,6 @@ def rollout_fn(config: RolloutConfig, steps: int, batched: bool = False, devices
     f = lambda rs, w: _run(rs, w, config, steps)  # noqa: E731
     if not batched:
         return jax.jit(f)
-    from legibot_jax.sweep import shard_batch
-
     return shard_batch(jax.vmap(f), devices)
 
 
@@ -676,8 +675,6 @@ def rollout_batch(scenes: RolloutScene, weights: Weights, config: RolloutConfig,
     With several devices (``devices`` as in :func:`legibot_jax.sweep.resolve_devices`), B must be a
     multiple of their number; the batch is sharded across them.
     """
-    from legibot_jax.sweep import resolve_devices
-
     devs = resolve_devices(devices)
     return rollout_fn(config, _check_steps(steps), True, tuple(devs) if len(devs) > 1 else ())(scenes, weights)
 

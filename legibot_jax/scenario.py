@@ -718,6 +718,15 @@ def builtin_scenarios() -> list[str]:
     return sorted(f.name[:-5] for f in root.iterdir() if f.name.endswith(".toml"))
 
 
+def restaurant_scenarios() -> tuple[str, ...]:
+    """The paper's restaurant set: the built-in ``restaurant-*`` scenarios (S1 and S2, both targets), sorted.
+
+    The default of ``legibot demo`` and ``legibot compare``, and the set the quality tests and
+    benchmarks report on.
+    """
+    return tuple(s for s in builtin_scenarios() if s.startswith("restaurant-"))
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a scenario from a TOML file or by built-in name (see :func:`builtin_scenarios`).
 

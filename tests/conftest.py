@@ -10,7 +10,7 @@ import pytest
 
 import legibot_jax as lj
 
-RESTAURANT = ("restaurant-s1-target0", "restaurant-s1-target1", "restaurant-s2-target0", "restaurant-s2-target1")
+RESTAURANT = lj.scenario.restaurant_scenarios()
 
 
 @pytest.fixture(scope="session")

@@ -16,7 +16,7 @@ from legibot_jax.evaluation.ceiling import belief_ceiling, legibility_ceiling
 from legibot_jax.scenario import make_scene
 from legibot_jax.types import PlannerConfig, make_weights
 
-SCENARIOS = ("restaurant-s1-target0", "restaurant-s1-target1", "restaurant-s2-target0", "restaurant-s2-target1")
+SCENARIOS = lj.scenario.restaurant_scenarios()
 CFG = PlannerConfig(max_goals=2, max_observers=1, max_circles=1, max_segments=1)
 
 

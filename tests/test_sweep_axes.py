@@ -1,4 +1,5 @@
-"""Sweeps over any two registered weights (issue 13, item 2): ``sweep(axes=...)`` and ``legibot sweep --axis``.
+"""Sweeps and tuning over any two registered weights (issue 13, item 2): ``sweep(axes=...)``, ``tune(axes=...)``,
+``legibot sweep --axis`` and ``legibot tune --axis``.
 
 Open loop and a short horizon keep it fast; a grid point must equal one planner call with the same weights.
 """
@@ -6,6 +7,8 @@ Open loop and a short horizon keep it fast; a grid point must equal one planner 
 from __future__ import annotations
 
 import json
+import tomllib
+from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
@@ -14,6 +17,7 @@ import pytest
 import legibot_jax as lj
 from legibot_jax.cli import main
 from legibot_jax.errors import InputError
+from legibot_jax.scenario import parse_scenario
 from legibot_jax.sweep import DEFAULT_AXES, common_config, parse_axes, sweep, tune
 
 NAME = "head-turn"
@@ -82,9 +86,45 @@ def test_bad_axes_name_the_field(cfg, axes, field):
 
 
 def test_tune_refuses_other_axes(res):
+    """A coarse sweep over other axes than the tune's (default λ_sim × λ_fov) is refused, naming ``axes``."""
     with pytest.raises(InputError) as e:
         tune([NAME], 0.5, coarse=res)
     assert e.value.field == "axes"
+
+
+def test_tune_over_a_task_weight_chooses_it_and_writes_its_key(res):
+    target = float(np.median(res.legibility_soft.min(axis=0)))
+    choice = tune([NAME], target, mode="soft", axes=AXES, coarse=res, refine=False)
+    assert choice.axes == ("lambda_sim", "preferred_speed") and set(choice.choice) == set(AXES)
+    feas = res.legibility_soft.min(axis=0) >= target
+    i = AXES["lambda_sim"].index(choice.lambda_sim)
+    j = AXES["preferred_speed"].index(choice.preferred_speed)
+    assert feas[i, j] and res.overhead[0, i, j] == pytest.approx(res.overhead[0][feas].min())
+    assert choice.n_feasible == int(feas.sum())
+    text = choice.to_toml()
+    assert tomllib.loads(text)["planner"] == {"lambda_sim": choice.lambda_sim,
+                                              "preferred_speed": choice.preferred_speed}
+    assert "# grid: lambda_sim 0..20 (2), preferred_speed 0.3..0.5 (2)" in text
+    merged = Path(lj.load_scenario("toy-two-goals").source).read_text() + "\n" + text
+    scn = parse_scenario(tomllib.loads(merged), source="merged")
+    assert float(scn.weights.preferred_speed) == pytest.approx(choice.preferred_speed)
+    d = choice.to_dict()
+    assert d["axes"] == ["lambda_sim", "preferred_speed"] and d["preferred_speed"] == choice.preferred_speed
+    assert "lambda_fov" not in d and "λ_sim = " in choice.message() and "preferred_speed = " in choice.message()
+    with pytest.raises(AttributeError):
+        choice.lambda_fov  # noqa: B018  (not an axis of this tune)
+
+
+def test_tune_over_other_axes_refines_on_their_grid(res):
+    target = float(res.legibility_soft.min(axis=0).min())
+    choice = tune([NAME], target, mode="soft", axes=AXES, coarse=res, refine_points=3, batch_size=8)
+    assert len(choice.sweeps) == 2 and choice.sweeps[1].axes == ("lambda_sim", "preferred_speed")
+    assert choice.sweeps[1].legibility.shape == (1, 3, 3) and choice.feasible
+    lo, hi = AXES["preferred_speed"]
+    assert lo <= choice.preferred_speed <= hi and choice.min_legibility >= target - 1e-9
+    with pytest.raises(InputError) as e:  # the closed-loop gradient is over λ_sim and λ_fov
+        tune([NAME], target, axes=AXES, coarse=res, refine="gradient")
+    assert e.value.field == "refine"
 
 
 def test_cli_axis_sweeps_any_weight(tmp_path, capsys):
@@ -109,9 +149,25 @@ def test_cli_bad_axis_exits_2_and_writes_nothing(tmp_path, capsys, bad):
     assert "--axis" in capsys.readouterr().err and not out.exists()
 
 
-def test_cli_malformed_axis_and_tune_axis_exit_2(tmp_path):
+def test_cli_malformed_axis_and_bad_tune_axis_exit_2(tmp_path):
     with pytest.raises(SystemExit) as e:
         main(["sweep", NAME, *SMALL, "--axis", "clearance", "--out", str(tmp_path / "s.json")])
     assert e.value.code == 2
     assert main(["tune", NAME, *SMALL, "--target-legibility", "0.5", "--axis", "lambda_sim=0:1:2", "--axis",
-                 "clearance=0.2:0.5:2"]) == 2
+                 "clearance=0.2:0.5:2", "--lambda-sim", "0:1:2"]) == 2
+    assert main(["tune", NAME, *SMALL, "--target-legibility", "0.5", "--axis", "lambda_sim=0:1:2", "--axis",
+                 "clearance=0.2:0.5:2", "--refine", "gradient"]) == 2
+    assert main(["tune", NAME, *SMALL, "--target-legibility", "0.5", "--axis", "lambda_sim=0:1:2"]) == 2
+
+
+def test_cli_tune_axis_writes_the_chosen_weights(tmp_path, capsys):
+    out, ev = tmp_path / "choice.toml", tmp_path / "tune.json"
+    assert main(["tune", NAME, *SMALL, "--target-legibility", "0", "--mode", "soft", "--no-refine", "--axis",
+                 "lambda_sim=0:20:2", "--axis", "clearance=0.2:0.5:2", "--out", str(out), "--evidence", str(ev)]) == 0
+    choice = tomllib.loads(out.read_text())["planner"]
+    assert set(choice) == {"lambda_sim", "clearance"}
+    assert choice["lambda_sim"] in (0.0, 20.0) and choice["clearance"] in (0.2, 0.5)
+    evidence = json.loads(ev.read_text())
+    assert evidence["choice"]["axes"] == ["lambda_sim", "clearance"]
+    assert evidence["sweeps"][0]["axes"] == ["lambda_sim", "clearance"]
+    assert "clearance = " in capsys.readouterr().out

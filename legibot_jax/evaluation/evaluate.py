@@ -160,9 +160,9 @@ def summary_row(ev: dict) -> dict:
 
 def default_compare_scenarios() -> list[str]:
     """The built-in restaurant scenarios (S1 and S2, both targets)."""
-    from legibot_jax.scenario import builtin_scenarios
+    from legibot_jax.scenario import restaurant_scenarios
 
-    return [s for s in builtin_scenarios() if s.startswith("restaurant")]
+    return list(restaurant_scenarios())
 
 
 def compare_planners(scenarios: Sequence | None = None, out_dir=None, *, simulate: Callable | None = None,

@@ -8,10 +8,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
+from legibot_jax.scenario import restaurant_scenarios
 from legibot_jax.tables import format_table
-
-RESTAURANT = ("restaurant-s1-target0", "restaurant-s1-target1", "restaurant-s2-target0", "restaurant-s2-target1")
 
 
 def run_row(run) -> dict:
@@ -76,7 +76,6 @@ def _cmd_simulate(args) -> int:
 
 def _cmd_demo(args) -> int:
     from legibot_jax.outputs import write_json
-    from legibot_jax.progress import Progress
     from legibot_jax.scenario import load_scenario
     from legibot_jax.sim.animate import animate_run, plot_runs
     from legibot_jax.sim.loop import shared_planner, simulate
@@ -84,24 +83,26 @@ def _cmd_demo(args) -> int:
     from legibot_jax.cli import with_objective_args
 
     out = Path(args.out)
-    scenarios = [with_objective_args(load_scenario(s), args) for s in (args.scenarios or RESTAURANT)]
+    scenarios = [with_objective_args(load_scenario(s), args) for s in (args.scenarios or restaurant_scenarios())]
     t0 = time.perf_counter()
     rows, all_runs = [], {}
     steps = len(scenarios) * (2 + (0 if args.no_gif else 1))
-    with Progress(steps, "legibot demo") as bar:
-        bar._draw("compiling the planner (once; cached for later runs)")
+    with tqdm(total=steps, desc="legibot demo", dynamic_ncols=True) as bar:
+        bar.set_postfix_str("compiling the planner (once; cached for later runs)")
         for scn in scenarios:
             shared_planner(scn.config).warmup(scn.scene, scn.weights)
             runs = {}
             for planner in ("legible", "baseline"):
                 runs[planner] = simulate(scn, planner)
                 rows.append(run_row(runs[planner]))
-                bar.update(1, f"{scn.name} {planner}")
+                bar.set_postfix_str(f"{scn.name} {planner}", refresh=False)
+                bar.update(1)
             all_runs[scn.name] = runs
             plot_runs(scn, runs, out / f"{scn.name}.png")
             if not args.no_gif:
                 animate_run(runs["legible"], out / f"{scn.name}-legible.gif")
-                bar.update(1, f"{scn.name} gif")
+                bar.set_postfix_str(f"{scn.name} gif", refresh=False)
+                bar.update(1)
     for name, runs in all_runs.items():
         for planner, run in runs.items():
             write_json(out / f"{name}-{planner}.json", run.to_json())

@@ -1,4 +1,8 @@
-"""``legibot sweep`` and ``legibot tune``: batched λ sweeps and choosing λ from the command line.
+"""``legibot sweep`` and ``legibot tune``: batched sweeps over two weights and choosing them from the command line.
+
+The axes are ``--lambda-sim`` × ``--lambda-fov`` by default, or any two registered weights given with
+``--axis NAME=GRID`` twice; the help's defaults come from :data:`legibot_jax.sweep.ranges.DEFAULT_GRIDS`
+and :data:`legibot_jax.batching.DEFAULT_BATCH`.
 
 Both validate every argument before planning; bad input raises :class:`~legibot_jax.errors.InputError`
 (exit status 2) and writes nothing. Output files are written atomically.
@@ -10,7 +14,10 @@ import argparse
 import sys
 
 from legibot_jax.argtypes import assignment
+from legibot_jax.batching import DEFAULT_BATCH
 from legibot_jax.errors import InputError
+from legibot_jax.sweep.ranges import DEFAULT_AXES, DEFAULT_GRIDS, short_name
+from legibot_jax.sweep.tuning import DEFAULT_GRADIENT_STEPS, DEFAULT_MU, DEFAULT_REFINE_POINTS
 
 
 def _float_arg(text: str, field: str) -> float:
@@ -28,19 +35,20 @@ def _float_arg(text: str, field: str) -> float:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO",
                    help="scenario names or .toml files (swept together; they must share [planner] settings)")
-    p.add_argument("--lambda-sim", default=None, metavar="START:STOP:N",
-                   help="λ_sim grid, inclusive (default 0:80:33); also a comma list or one number")
-    p.add_argument("--lambda-fov", default=None, metavar="START:STOP:N",
-                   help="λ_fov grid, inclusive (default 0:4:17); also a comma list or one number")
+    for name, grid in DEFAULT_GRIDS.items():
+        p.add_argument(f"--{name.replace('_', '-')}", default=None, metavar="START:STOP:N",
+                       help=f"{short_name(name)} grid, inclusive (default {grid}); also a comma list or one number")
     p.add_argument("--axis", action="append", type=assignment, metavar="NAME=START:STOP:N",
-                   help="sweep any two registered weights instead of λ_sim × λ_fov: give --axis twice (e.g. "
-                        "--axis lambda_sim=0:80:33 --axis clearance=0.2:0.6:5; `legibot sweep` only)")
+                   help=f"sweep (or tune) any two registered weights instead of "
+                        f"{' × '.join(map(short_name, DEFAULT_GRIDS))}: give --axis twice (e.g. "
+                        "--axis lambda_sim=0:80:33 --axis clearance=0.2:0.6:5)")
     p.add_argument("--horizon", default=None, metavar="W", help="waypoints w of every plan (default: the scenarios')")
     p.add_argument("--iters", default=None, metavar="N",
                    help="optimiser iterations, expected and legible paths alike (default: the scenarios')")
     p.add_argument("--beta", default="1.0", help="observer rationality β for the legibility score, 1/m (default 1)")
     p.add_argument("--batch-size", default=None, metavar="N",
-                   help="plans per compiled batch (default 64; rounded up to a multiple of the device count)")
+                   help=f"plans per compiled batch (default {DEFAULT_BATCH}; rounded up to a multiple of the "
+                        "device count)")
     p.add_argument("--devices", default=None, metavar="N",
                    help="shard each batch over the first N devices (default: all of them)")
     p.add_argument("--cpu-devices", default="auto", metavar="N",
@@ -89,15 +97,13 @@ def _sweep_inputs(args) -> dict:
         cpu = _positive_int(args.cpu_devices, "--cpu-devices")
     if cpu > 1 or args.cpu_devices != "auto":
         split_cpu(cpu)
-    from legibot_jax.sweep import DEFAULT_BATCH, DEFAULT_LAMBDA_FOV, DEFAULT_LAMBDA_SIM, common_config, parse_range
     from legibot_jax.scenario import load_scenario
+    from legibot_jax.sweep import common_config, parse_range, resolve_devices
 
     axes = _axes(args)
     if axes is None:
-        ls = parse_range(args.lambda_sim or DEFAULT_LAMBDA_SIM, "--lambda-sim", weight="lambda_sim")
-        lf = parse_range(args.lambda_fov or DEFAULT_LAMBDA_FOV, "--lambda-fov", weight="lambda_fov")
-    else:
-        ls, lf = axes.values()
+        axes = {name: parse_range(getattr(args, name) or grid, f"--{name.replace('_', '-')}", weight=name)
+                for name, grid in DEFAULT_GRIDS.items()}
     beta = _float_arg(args.beta, "--beta")
     if beta < 0:
         raise InputError("--beta", "a number ≥ 0", args.beta)
@@ -121,8 +127,6 @@ def _sweep_inputs(args) -> dict:
             raise InputError("scenario", "a scenario with at least one observer (the legibility score needs O*)",
                              s.name)
     if devices is not None:
-        from legibot_jax.sweep import resolve_devices
-
         resolve_devices(devices)
     if not args.open_loop:
         from legibot_jax.rollout import RolloutConfig, rollout_scene
@@ -130,9 +134,8 @@ def _sweep_inputs(args) -> dict:
         rcfg = RolloutConfig(cfg)
         for s in scns:
             rollout_scene(s, rcfg)  # people, schedules and limits checked before compiling
-    return dict(scenarios=scns, lambda_sim=ls, lambda_fov=lf, config=cfg, beta=beta, batch_size=batch,
-                devices=devices, progress=not args.quiet, open_loop=args.open_loop,
-                **({} if axes is None else {"axes": axes}))
+    return dict(scenarios=scns, axes=axes, config=cfg, beta=beta, batch_size=batch, devices=devices,
+                progress=not args.quiet, open_loop=args.open_loop)
 
 
 def _axes(args) -> dict | None:
@@ -147,9 +150,9 @@ def _axes(args) -> dict | None:
     given = getattr(args, "axis", None)
     if not given:
         return None
-    if args.lambda_sim is not None or args.lambda_fov is not None:
-        raise InputError("--axis", "either two --axis or --lambda-sim/--lambda-fov, not both",
-                         [f"{n}={t}" for n, t in given])
+    if any(getattr(args, name) is not None for name in DEFAULT_GRIDS):
+        flags = "/".join(f"--{name.replace('_', '-')}" for name in DEFAULT_GRIDS)
+        raise InputError("--axis", f"either two --axis or {flags}, not both", [f"{n}={t}" for n, t in given])
     names = [n for n, _ in given]
     if len(names) != 2 or len(set(names)) != 2:
         raise InputError("--axis", "exactly two --axis NAME=GRID with different weights", names)
@@ -175,24 +178,24 @@ def _cmd_sweep(args) -> int:
         plot_sweep(res, args.plot, mode=args.mode)
     write_json(args.out, res.to_dict(include_paths=args.paths))
     t = res.timing
-    S, Ns, Nf = res.legibility.shape
+    S, N0, N1 = res.legibility.shape
     what = "closed-loop runs" if res.closed_loop else "plans"
     r = t["rollouts_per_s"] if res.closed_loop else t["plans_per_s"]
     rate = "one batch, no warm rate" if r is None else f"{r:,.1f} {what}/s"
-    a0, a1 = (n.replace("lambda_", "λ_") for n in res.axes)
-    print(f"{S} scenario(s) × {Ns} {a0} × {Nf} {a1} = {S * Ns * Nf} {what} (+{S} baseline) in {t['batches']} "
+    a0, a1 = (short_name(n) for n in res.axes)
+    print(f"{S} scenario(s) × {N0} {a0} × {N1} {a1} = {S * N0 * N1} {what} (+{S} baseline) in {t['batches']} "
           f"batches of {t['batch_size']} on {t['devices']} {t['platform']} device(s): "
           f"{rate} after a first batch of {t['first_batch_s']:.1f} s")
     L = res.score(args.mode)
     for k, name in enumerate(res.names):
-        i, j = divmod(int(L[k].argmax()), Nf)
+        i, j = divmod(int(L[k].argmax()), N1)
         extra = ""
         if res.closed_loop:
             extra = (f"; {int((~res.arrived[k]).sum())} run(s) did not arrive, "
                      f"{int((res.collisions[k] > 0).sum())} collided")
         print(f"  {name}: L ({args.mode}) {L[k].min():.2f}..{L[k].max():.2f} (baseline "
               f"{res.baseline[k]['legibility' if args.mode == 'hard' else 'legibility_soft']:.2f}); "
-              f"best at {a0}={res.lambda_sim[i]:g}, {a1}={res.lambda_fov[j]:g}{extra}")
+              f"best at {', '.join(f'{short_name(n)}={v:g}' for n, v in res.at(i, j).items())}{extra}")
     print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return 0
 
@@ -201,9 +204,6 @@ def _cmd_tune(args) -> int:
     from legibot_jax.outputs import atomic_path, write_json
     from legibot_jax.sweep import tune
 
-    if getattr(args, "axis", None):
-        raise InputError("--axis", "no --axis with `legibot tune` (it chooses λ_sim and λ_fov; use --lambda-sim "
-                         "and --lambda-fov)", [f"{n}={t}" for n, t in args.axis])
     target = _float_arg(args.target_legibility, "--target-legibility")
     if not 0.0 <= target <= 1.0:
         raise InputError("--target-legibility", "a number in [0, 1]", args.target_legibility)
@@ -221,8 +221,11 @@ def _cmd_tune(args) -> int:
     if refine == "gradient" and kw["open_loop"]:
         raise InputError("--refine", '"grid" or "none" with --open-loop (the gradient is taken through the closed loop)',
                          "gradient")
-    res = tune(kw.pop("scenarios"), target, kw.pop("lambda_sim"), kw.pop("lambda_fov"), mode=args.mode,
-               refine=refine, refine_points=refine_points or 5, mu=mu, gradient_steps=grad_steps or 6, **kw)
+    if refine == "gradient" and tuple(kw["axes"]) != DEFAULT_AXES:
+        raise InputError("--refine", f'"grid" or "none" with --axis (the closed-loop gradient is over '
+                         f'{" and ".join(map(short_name, DEFAULT_AXES))})', "gradient")
+    res = tune(kw.pop("scenarios"), target, mode=args.mode, refine=refine, refine_points=refine_points or DEFAULT_REFINE_POINTS,
+               mu=mu, gradient_steps=grad_steps or DEFAULT_GRADIENT_STEPS, **kw)
     if args.evidence:
         write_json(args.evidence, {"choice": res.to_dict(), "sweeps": [s.to_dict() for s in res.sweeps]})
     for name, p in res.per_scenario.items():
@@ -247,11 +250,17 @@ def _cmd_tune(args) -> int:
     return 0
 
 
+def _default_axes() -> str:
+    return " × ".join(map(short_name, DEFAULT_AXES))
+
+
 def register(subparsers) -> None:
     """Add ``sweep`` and ``tune`` to the main CLI's ``subparsers``."""
     p = subparsers.add_parser(
-        "sweep", help="plan and score a λ_sim × λ_fov grid (vmapped, sharded over devices)",
-        description="Run every (scenario, λ_sim, λ_fov) of a grid closed-loop from the scenario's start to the "
+        "sweep", help=f"plan and score a grid over two weights (default {_default_axes()}; vmapped, sharded "
+                      "over devices)",
+        description=f"Run every (scenario, grid point) of a grid over two weights (default {_default_axes()}, or "
+                    "any two registered weights with --axis) closed-loop from the scenario's start to the "
                     "goal (the JAX rollout of `legibot simulate`), score each run with the simulated observer's "
                     "legibility L (Eq. 11, hard and soft), its detour overhead over the closed-loop baseline, its "
                     "heading reversals and collisions, and write the grid as JSON (and heatmaps). --open-loop "
@@ -265,9 +274,11 @@ def register(subparsers) -> None:
     p.set_defaults(func=_cmd_sweep)
 
     p = subparsers.add_parser(
-        "tune", help="choose (λ_sim, λ_fov): the least detour overhead with legibility ≥ a target on every scenario",
-        description="Sweep the λ grid on every given scenario and return the (λ_sim, λ_fov) with the smallest mean "
-                    "detour overhead whose legibility L meets the target on all of them, as a [planner] table. "
+        "tune", help=f"choose two weights (default {_default_axes()}): the least detour overhead with legibility ≥ a "
+                     "target on every scenario",
+        description=f"Sweep the grid (default {_default_axes()}, or any two registered weights with --axis) on every "
+                    "given scenario and return the point with the smallest mean detour overhead whose legibility L "
+                    "meets the target on all of them, as a [planner] table. "
                     "Exits 1, writing no choice file, when no grid point meets it.")
     _common(p)
     p.add_argument("--target-legibility", required=True, metavar="L", help="target L in [0, 1]")
@@ -278,8 +289,11 @@ def register(subparsers) -> None:
     p.add_argument("--refine", choices=("grid", "gradient", "none"), default="grid",
                    help="after the grid: grid (a finer sweep around the best point, default), gradient (ascent on "
                         "L_soft − μ·overhead through the closed-loop rollout, from the best point) or none")
-    p.add_argument("--mu", default="0.5", help="--refine gradient: weight μ of the detour overhead (default 0.5)")
-    p.add_argument("--gradient-steps", default=None, metavar="N", help="--refine gradient: ascent steps (default 6)")
+    p.add_argument("--mu", default=str(DEFAULT_MU),
+                   help=f"--refine gradient: weight μ of the detour overhead (default {DEFAULT_MU:g})")
+    p.add_argument("--gradient-steps", default=None, metavar="N",
+                   help=f"--refine gradient: ascent steps (default {DEFAULT_GRADIENT_STEPS})")
     p.add_argument("--no-refine", action="store_true", help="same as --refine none")
-    p.add_argument("--refine-points", default=None, metavar="N", help="points per axis of the refinement (default 5)")
+    p.add_argument("--refine-points", default=None, metavar="N",
+                   help=f"points per axis of the refinement (default {DEFAULT_REFINE_POINTS})")
     p.set_defaults(func=_cmd_tune)

@@ -1,0 +1,164 @@
+r"""Fixed-size compiled batches, optionally sharded over devices: the planner's and the rollout's shared runner.
+
+A batched function ``f(a, b)`` (every leaf of ``a`` and ``b`` with a leading batch axis ``B``) is
+jitted once per static config and batch size; with several devices the batch axis is split by
+:func:`jax.shard_map` over a 1-D ``Mesh(devices, ("batch",))`` so that each device runs its own share.
+:func:`run_batches` feeds a flat list of ``N`` items through it in ``⌈N / B⌉`` batches (the last one
+padded by repeating the last item), so one compilation serves any grid size.
+
+This module sits below both :mod:`legibot_jax.rollout` (the closed-loop rollouts use
+:func:`shard_batch` and :func:`resolve_devices`) and :mod:`legibot_jax.sweep` (which runs its grids
+through :func:`run_batches`); it imports neither.
+
+Example:
+    >>> from legibot_jax.batching import run_batches
+    >>> out, timing = run_batches(config, scenes, weights, batch_size=64, progress=True)
+    >>> out["path"].shape               # (N, w + 1, 2)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from functools import lru_cache
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
+
+from legibot_jax.errors import InputError
+from legibot_jax.optimize import plan_step
+from legibot_jax.registry import TERMS
+from legibot_jax.types import PlannerConfig
+
+#: Default number of plans per compiled batch (rounded up to a multiple of the device count).
+DEFAULT_BATCH = 64
+
+
+def kept_costs() -> tuple[str, ...]:
+    """``Plan.costs`` keys kept per batch item: the totals, every registered legibility term, the clearance."""
+    return ("total", "task", *(n for n, t in TERMS.items() if not t.task), "min_clearance")
+
+
+def resolve_devices(devices=None) -> list:
+    """The devices a batch runs on: ``None`` → all of ``jax.devices()``, an int n → the first n, or a list.
+
+    Raises:
+        InputError: an int outside ``[1, len(jax.devices())]`` or an empty list.
+    """
+    avail = jax.devices()
+    if devices is None:
+        return list(avail)
+    if isinstance(devices, (int, np.integer)) and not isinstance(devices, bool):
+        if not 1 <= int(devices) <= len(avail):
+            raise InputError("devices", f"a device count in [1, {len(avail)}]", devices)
+        return list(avail[: int(devices)])
+    devs = list(devices)
+    if not devs:
+        raise InputError("devices", "at least one device", devs)
+    return devs
+
+
+def shard_batch(f: Callable, devices: tuple = ()) -> Callable:
+    """``jit(f)`` for a batched ``f(a, b)``; with several devices, its batch axis split by ``shard_map``.
+
+    The mesh is ``Mesh(devices, ("batch",))`` and every argument and output is split along its leading
+    axis, whose length ``B`` must then be a multiple of the device count (each device gets ``B / D`` items).
+    The sweep's planner and the closed-loop rollouts (:mod:`legibot_jax.rollout`) share this.
+    """
+    if len(devices) <= 1:
+        return jax.jit(f)
+    from jax.sharding import Mesh, PartitionSpec as P
+
+    mesh = Mesh(np.array(devices), ("batch",))
+    return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=(P("batch"), P("batch")), out_specs=P("batch"),
+                                 check_vma=False))
+
+
+def _plan_one(scene, weights, *, config: PlannerConfig):
+    t1 = config.horizon + 1
+    plan = plan_step(scene, weights, jnp.zeros((t1, 2), jnp.float32),
+                     jnp.zeros((config.max_goals, t1, 2), jnp.float32), jnp.asarray(False),
+                     jnp.asarray(0.0, jnp.float32), config=config)
+    costs = {k: plan.costs[k] for k in kept_costs() if k in plan.costs}
+    return {"path": plan.path, "status": plan.status, "iterations": plan.iterations, "costs": costs}
+
+
+@lru_cache(maxsize=16)
+def batched_planner(config: PlannerConfig, devices: tuple = ()) -> Callable:
+    """The compiled batch function ``(scenes, weights) -> dict`` for ``config`` (cached per config and devices).
+
+    Each item is one cold :func:`~legibot_jax.optimize.plan_step` from the scene's start. Every leaf of
+    ``scenes`` and ``weights`` carries a leading batch axis ``B``; the outputs are ``path (B, w+1, 2)``,
+    ``status (B,)``, ``iterations (B,)`` and ``costs`` name → ``(B,)`` (:func:`kept_costs`). With more than one
+    device the batch axis is split as in :func:`shard_batch`.
+    """
+    return shard_batch(jax.vmap(lambda s, w: _plan_one(s, w, config=config)), devices)
+
+
+def stack_host(trees):
+    """Stack a list of equally shaped pytrees into one with a leading axis, as host numpy arrays."""
+    return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *trees)
+
+
+def run_batches(config: PlannerConfig, scenes: list, weights: list, *, batch_size: int = DEFAULT_BATCH,
+                devices=None, progress: bool = False, label: str = "sweep", make_fn: Callable | None = None
+                ) -> tuple[dict, dict]:
+    """Plan every ``(scenes[i], weights[i])`` in compiled batches of ``batch_size`` (the last one padded).
+
+    ``make_fn(devices)`` replaces the batched planner (the closed-loop sweep passes its batched rollout;
+    ``devices`` is the tuple to shard over, empty for one device); its outputs are returned as they are.
+    ``progress`` draws a :mod:`tqdm` bar over the batches on stderr (a widget in Jupyter) whose rate
+    excludes the first (compiling) batch.
+
+    Returns:
+        Host numpy outputs (``path (N, w+1, 2)``, ``status``, ``iterations``, ``costs`` name → ``(N,)``)
+        and timing: ``first_batch_s`` (with the compile, unless cached), ``run_s`` of the other batches,
+        ``plans_per_s`` over those (every slot counts, so the padding of the last batch too; None with
+        only one batch), ``devices``, ``batch_size``.
+
+    Raises:
+        InputError: different numbers of scenes and weights, none, a bad ``batch_size`` or ``devices``.
+    """
+    n = len(scenes)
+    if n != len(weights) or n == 0:
+        raise InputError("batch", "as many scenes as weights, at least one", (len(scenes), len(weights)))
+    devs = resolve_devices(devices)
+    nd = len(devs)
+    if not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
+        raise InputError("batch_size", "a positive integer", batch_size)
+    bs = int(math.ceil(int(batch_size) / nd) * nd)  # fixed, so that one compile serves every grid size
+    shard = tuple(devs) if nd > 1 else ()
+    fn = batched_planner(config, shard) if make_fn is None else make_fn(shard)
+    nb = int(math.ceil(n / bs))
+    outs = []
+    t_first = t_rest = 0.0
+    with tqdm(total=nb, desc=label, disable=not progress, dynamic_ncols=True, postfix="compiling…",
+              bar_format="{desc} |{bar:24}| {n_fmt}/{total_fmt} batches{postfix}") as bar:
+        for b in range(nb):
+            idx = np.arange(b * bs, (b + 1) * bs)
+            idx = np.minimum(idx, n - 1)  # pad the last batch by repeating the last item
+            s = stack_host([scenes[i] for i in idx])
+            w = stack_host([weights[i] for i in idx])
+            t0 = time.perf_counter()
+            out = jax.block_until_ready(fn(s, w))
+            dt = time.perf_counter() - t0
+            if b == 0:
+                t_first = dt
+            else:
+                t_rest += dt
+            outs.append(jax.tree_util.tree_map(np.asarray, jax.device_get(out)))
+            bar.set_postfix_str(f"{b * bs / t_rest:,.0f} plans/s" if t_rest > 0 else "", refresh=False)
+            bar.update(1)
+    res = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[:n], *outs)
+    timed = (nb - 1) * bs  # every slot of the batches after the first, padding included
+    timing = {
+        "plans": n, "batches": nb, "batch_size": bs, "devices": nd,
+        "platform": devs[0].platform, "device_kind": devs[0].device_kind,
+        "first_batch_s": t_first, "run_s": t_rest,
+        # Warm throughput over the batches after the first (which may include the compile); None with one batch.
+        "plans_per_s": (timed / t_rest) if t_rest > 0 else None,
+    }
+    return res, timing
