@@ -105,3 +105,25 @@ def test_study_stimuli(tmp_path):
                                birdseye=False)
     assert [v["file"] for v in cum["videos"]][1:] == ["observer_cut1_0-25.gif", "observer_cut2_0-50.gif",
                                                      "observer_cut3_0-75.gif"]
+
+
+def test_the_study_camera_is_the_perception_camera_model():
+    # issue 13: one pinhole model; the study camera is perception.camera's intrinsics and head pose
+    from legibot_jax.perception.camera import HeadCameraMount, PinholeCamera, Transform
+
+    cam = Camera(np.array([1.0, -2.0, 1.2]), yaw=0.7, pitch=math.radians(-12.0), hfov=math.radians(80.0),
+                 width=300, height=200)
+    k = cam.intrinsics
+    assert isinstance(k, PinholeCamera) and (k.fx, k.fy) == (cam.focal, cam.focal)
+    assert (k.cx, k.cy, k.width, k.height) == (149.5, 99.5, 300, 200) and not k.distorted
+    # the pose is a head mount at the eye with pan = yaw, tilt = -pitch
+    mount = HeadCameraMount(pivot=np.zeros(3), offset=np.zeros(3), pan_limits=(-4, 4), tilt_limits=(-2, 2))
+    want = Transform.from_pose2d([1.0, -2.0], 0.0) @ mount.base_from_optical(0.7, math.radians(12.0))
+    np.testing.assert_allclose(cam.world_from_optical.R, want.R, atol=1e-12)
+    np.testing.assert_allclose(cam.world_from_optical.t, [1.0, -2.0, 1.2])
+    pts = np.array([[4.0, 0.0, 1.0], [3.0, -1.0, 0.3], [2.0, 1.0, 2.0]])
+    uv, front = k.project(want.inverse().apply(pts - [0.0, 0.0, 1.2]))
+    assert front.all()
+    np.testing.assert_allclose(project_point(cam, pts), uv + 0.5, atol=1e-9)   # edges = centres + 0.5
+    r, u, f = cam.basis()
+    assert np.dot(r, f) == pytest.approx(0.0, abs=1e-12) and u[2] > 0           # right, up, forward

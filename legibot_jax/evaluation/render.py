@@ -1,6 +1,8 @@
 r"""Study stimuli: what an observer sees from their seat, and a bird's-eye view, as GIF videos.
 
 A pinhole camera at the observer's eyes (seated: 1.2 m) looks along the observer's heading at time t.
+It is the package's one camera model (:mod:`legibot_jax.perception.camera`, the robot's head camera)
+posed at the seat: :class:`Camera`.
 World frame: x, y on the floor, z up (m). The camera basis for yaw :math:`\psi` and pitch :math:`\theta` is
 
 .. math::
@@ -8,12 +10,12 @@ World frame: x, y on the floor, z up (m). The camera basis for yaw :math:`\psi` 
     f = (\cos\theta\cos\psi,\ \cos\theta\sin\psi,\ \sin\theta), \quad
     r = (\sin\psi,\ -\cos\psi,\ 0), \quad u = r \times f,
 
-and a point :math:`X` (camera coordinates :math:`x_c = r\cdot(X - E)`, :math:`y_c = u\cdot(X - E)`,
+and a point :math:`X` (optical-frame coordinates :math:`x_c = r\cdot(X - E)`, :math:`y_c = -u\cdot(X - E)`,
 :math:`z_c = f\cdot(X - E)`) projects to the pixel
 
 .. math::
 
-    (p_x, p_y) = \Big(\tfrac{W}{2} + F\,\tfrac{x_c}{z_c},\ \tfrac{H}{2} - F\,\tfrac{y_c}{z_c}\Big),
+    (p_x, p_y) = \Big(\tfrac{W}{2} + F\,\tfrac{x_c}{z_c},\ \tfrac{H}{2} + F\,\tfrac{y_c}{z_c}\Big),
     \qquad F = \frac{W/2}{\tan(\mathrm{hfov}/2)},
 
 with :math:`p_x` from the image's left edge and :math:`p_y` from its top edge (pixel ``[row, col]`` =
@@ -27,6 +29,7 @@ with Pillow (no ffmpeg needed).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from pathlib import Path
 
@@ -37,6 +40,7 @@ from legibot_jax.evaluation._inputs import as_trajectory, positive
 from legibot_jax.evaluation.legibility import PARTIAL_ENDS
 from legibot_jax.evaluation.observer import observer_index
 from legibot_jax.outputs import atomic_path, write_json
+from legibot_jax.perception.camera import R_BODY_FROM_OPTICAL, PinholeCamera, Transform, rot_y, rot_z
 
 EYE_HEIGHT = 1.2          #: seated observer's eye height, m
 TABLE_HEIGHT = 0.75       #: m
@@ -55,7 +59,14 @@ COLOURS = {"sky": "#c7cfd6", "floor": "#d8ccb4", "grid": "#c2b59b", "wall": "#e9
 
 @dataclasses.dataclass(frozen=True)
 class Camera:
-    """A pinhole camera.
+    """A posed pinhole camera: :mod:`legibot_jax.perception.camera`'s model at a seat's eyes.
+
+    The intrinsics are a :class:`~legibot_jax.perception.camera.PinholeCamera` with square pixels of
+    focal length :attr:`focal`, the principal point at the image centre and no distortion; the pose is
+    that of :class:`~legibot_jax.perception.camera.HeadCameraMount` with pan = ``yaw`` and tilt =
+    ``-pitch`` (a head looking down has positive tilt), at ``position`` in the world. Pixels here are
+    measured from the image's left / top edge, which is the perception model's pixel-centre coordinate
+    plus 0.5.
 
     Attributes:
         position: ``(3,)`` eye position, m.
@@ -79,23 +90,36 @@ class Camera:
         """Focal length in pixels, ``(W/2) / tan(hfov/2)``."""
         return 0.5 * self.width / math.tan(0.5 * self.hfov)
 
+    @functools.cached_property
+    def intrinsics(self) -> PinholeCamera:
+        """The perception model's intrinsics of this camera (pixel centres at integers)."""
+        f = self.focal
+        return PinholeCamera(fx=f, fy=f, cx=0.5 * (self.width - 1), cy=0.5 * (self.height - 1),
+                             width=int(self.width), height=int(self.height))
+
+    @functools.cached_property
+    def world_from_optical(self) -> Transform:
+        """The optical frame (x right, y down, z forward) in the world: ``R_z(yaw) R_y(-pitch) R_body←optical``."""
+        return Transform(rot_z(float(self.yaw)) @ rot_y(-float(self.pitch)) @ R_BODY_FROM_OPTICAL,
+                         np.asarray(self.position, dtype=np.float64))
+
     def basis(self) -> np.ndarray:
         """``(3, 3)`` rows right, up, forward (world frame)."""
-        cp, sp = math.cos(self.pitch), math.sin(self.pitch)
-        cy, sy = math.cos(self.yaw), math.sin(self.yaw)
-        f = np.array([cp * cy, cp * sy, sp])
-        r = np.array([sy, -cy, 0.0])
-        return np.stack([r, np.cross(r, f), f])
+        R = self.world_from_optical.R
+        return np.stack([R[:, 0], -R[:, 1], R[:, 2]])
 
     def to_camera(self, xyz) -> np.ndarray:
-        """World points ``(..., 3)`` to camera coordinates ``(..., 3)`` (x right, y up, z forward)."""
-        return (np.asarray(xyz, dtype=np.float64) - np.asarray(self.position, dtype=np.float64)) @ self.basis().T
+        """World points ``(..., 3)`` to optical-frame coordinates ``(..., 3)`` (x right, y down, z forward)."""
+        return self._optical_from_world.apply(np.asarray(xyz, dtype=np.float64))
+
+    @functools.cached_property
+    def _optical_from_world(self) -> Transform:
+        return self.world_from_optical.inverse()
 
     def pixels(self, cam: np.ndarray) -> np.ndarray:
-        """Camera coordinates ``(..., 3)`` (z > 0) to pixels ``(..., 2)``."""
-        z = cam[..., 2]
-        return np.stack([0.5 * self.width + self.focal * cam[..., 0] / z,
-                         0.5 * self.height - self.focal * cam[..., 1] / z], axis=-1)
+        """Optical-frame points ``(..., 3)`` (z > 0) to pixels ``(..., 2)`` from the image edges."""
+        uv, _ = self.intrinsics.project(cam)
+        return uv + 0.5
 
 
 def project_point(camera: Camera, xyz) -> np.ndarray:
@@ -110,9 +134,7 @@ def project_point(camera: Camera, xyz) -> np.ndarray:
         than the near plane or behind the camera.
     """
     cam = camera.to_camera(xyz)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        px = camera.pixels(cam)
-    return np.where((cam[..., 2] >= camera.near)[..., None], px, np.nan)
+    return np.where((cam[..., 2] >= camera.near)[..., None], camera.pixels(cam), np.nan)
 
 
 def observer_camera(scenario, observer=None, t: float = 0.0, *, eye_height: float = EYE_HEIGHT,
@@ -428,7 +450,7 @@ def write_gif(path, frames, fps: float) -> None:
                        duration=max(int(round(1000.0 / fps)), 20), loop=0)
 
 
-def _check_fps(fps) -> float:
+def check_fps(fps) -> float:
     fps = positive(fps, "fps")
     if fps > 60:
         raise InputError("fps", "a frame rate in (0, 60] frames/s", fps)
@@ -461,7 +483,7 @@ def render_observer_view(scenario, trajectory, observer_index, out_path, *, t: f
         ``{"path", "frames", "t": [first, last]}``.
     """
     traj = as_trajectory(trajectory)
-    fps = _check_fps(fps)
+    fps = check_fps(fps)
     out = Path(out_path)
     view = ObserverView(scenario, observer_index, eye_height=eye_height, pitch=pitch, hfov=hfov, width=width,
                         height=height)
@@ -510,7 +532,7 @@ def render_study_stimuli(scenario, trajectory, viewpoint, out_dir, *, fps: float
     traj = as_trajectory(trajectory)
     if len(traj) < 2 or traj[-1, 0] <= traj[0, 0]:
         raise InputError("trajectory", "a run of positive duration (≥ 2 samples)", len(traj))
-    fps = _check_fps(fps)
+    fps = check_fps(fps)
     k = observer_index(scenario, viewpoint)
     view = ObserverView(scenario, k, eye_height=eye_height, hfov=hfov, width=width, height=height)
     times = frame_times(traj, fps)

@@ -42,7 +42,11 @@ from pathlib import Path
 
 import numpy as np
 
+from legibot_jax import sim
 from legibot_jax.errors import InputError
+from legibot_jax.evaluation.observer import observer_index
+from legibot_jax.evaluation.render import check_fps, render_study_stimuli
+from legibot_jax.scenario import Scenario, load_scenario
 
 #: The npm packages the site needs, pinned. jsPsych 8 and the plugins' 2.x line belong together.
 JSPSYCH_PACKAGES = {
@@ -346,8 +350,6 @@ def _check_out(out: Path, force: bool) -> None:
 
 
 def _trajectory(scenario, planner: str):
-    from legibot_jax import sim
-
     return sim.simulate(scenario, planner=planner).trajectory
 
 
@@ -382,8 +384,6 @@ def build_study(scenarios, out, *, planners=("legible", "baseline"), trials: int
         InputError: a scenario without (enough) observers, an unknown planner, a missing stimuli cell, a
             non-empty ``out`` without ``force``, missing npm, bad options. Nothing is left behind.
     """
-    from legibot_jax.scenario import Scenario, load_scenario
-
     log = log or (lambda s: None)
     out = Path(out)
     # ---- validate everything first ----
@@ -419,9 +419,6 @@ def build_study(scenarios, out, *, planners=("legible", "baseline"), trials: int
     if completion_url is not None and not re.match(r"^https?://[^\s\"'<>]+$", completion_url):
         raise InputError("--completion-url", "an http(s) URL without spaces or quotes", completion_url)
     _check_out(out, force)
-    from legibot_jax.evaluation.observer import observer_index
-    from legibot_jax.evaluation.render import _check_fps
-
     cells: dict[tuple[str, str], _Cell] = {}
     if stimuli is not None:
         root = Path(stimuli)
@@ -441,7 +438,7 @@ def build_study(scenarios, out, *, planners=("legible", "baseline"), trials: int
                 raise InputError("--viewpoint", f"the stimuli's viewpoint {s.observers[vp].name!r} (or leave it out "
                                  "with --stimuli)", viewpoint, source=str(root / s.name))
     else:
-        _check_fps(fps)
+        check_fps(fps)
         if not (isinstance(width, int) and isinstance(height, int) and 16 <= width <= 4096 and 16 <= height <= 4096):
             raise InputError("--width/--height", "sizes in [16, 4096] px", (width, height))
         for s in scns:
@@ -480,8 +477,6 @@ def build_study(scenarios, out, *, planners=("legible", "baseline"), trials: int
             for p in planners:
                 d = tmp / "stimuli" / slug / p
                 if stimuli is None:
-                    from legibot_jax.evaluation.render import render_study_stimuli
-
                     log(f"simulating {s.name} with the {p} planner")
                     traj = _trajectory(s, p)
                     log(f"rendering {s.name} / {p}")
