@@ -55,7 +55,8 @@ from legibot_jax.optimize import plan_step
 from legibot_jax.robot.sim_base import integrate_twist
 from legibot_jax.robot.controller import TrajectoryController, clamp_twist, follow
 from legibot_jax.robot.limits import RobotLimits
-from legibot_jax.robot.safety import PERSON_RADIUS, SAFETY_MARGIN, SAFETY_SCALES, Obstacles, safe_command
+from legibot_jax.robot.safety import (PERSON_RADIUS, SAFETY_MARGIN, SAFETY_SCALES, Obstacles, disc_clearance,
+                                    safe_command)
 from legibot_jax.scenario import Scenario, make_scene
 from legibot_jax.types import PlannerConfig, Scene, Status, Weights
 
@@ -389,17 +390,11 @@ def clearance(rs: RolloutScene, xy: jax.Array, t: jax.Array) -> jax.Array:
     over the scenario's circles, the observers' bodies, the walking people and the walls (``inf``
     without obstacles), as :func:`legibot_jax.stack.loop.clearance_at` (a map grid is not included).
     """
-    sc = rs.scene
-    d_c = jnp.where(rs.static_mask, jnp.linalg.norm(rs.tables[:, :2] - xy, axis=-1) - rs.tables[:, 2], jnp.inf)
-    d_b = jnp.where(rs.body_mask, jnp.linalg.norm(rs.bodies[:, :2] - xy, axis=-1) - rs.bodies[:, 2], jnp.inf)
-    d_c = jnp.minimum(d_c.min(), d_b.min())
     pxy, _ = _people_at(rs, t)
-    d_p = jnp.where(rs.people_mask, jnp.linalg.norm(pxy - xy, axis=-1) - rs.people_radius, jnp.inf)
-    a, b = rs.walls[:, :2], rs.walls[:, 2:]
-    ab = b - a
-    tt = jnp.clip(jnp.sum((xy - a) * ab, 1) / jnp.maximum(jnp.sum(ab * ab, 1), 1e-12), 0.0, 1.0)
-    d_s = jnp.where(rs.wall_mask, jnp.linalg.norm(a + tt[:, None] * ab - xy, axis=-1), jnp.inf)
-    return jnp.minimum(jnp.minimum(d_c.min(), d_p.min()), d_s.min()) - sc.robot_radius
+    circles = jnp.concatenate([rs.tables, rs.bodies, jnp.concatenate([pxy, rs.people_radius[:, None]], axis=1)])
+    mask = jnp.concatenate([rs.static_mask, rs.body_mask, rs.people_mask])
+    obstacles = Obstacles(circles, jnp.zeros_like(circles[:, :2]), rs.walls, None, mask, rs.wall_mask)
+    return disc_clearance(xy, jnp.zeros(()), obstacles, rs.scene.robot_radius, jnp)  # the package's one clearance
 
 
 def safety_obstacles(rs: RolloutScene, t) -> Obstacles:
