@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from legibot_jax.errors import InputError
-from legibot_jax.evaluation import compare_planners, evaluate_run, format_table, load_run, register
+from legibot_jax.evaluation import compare_planners, evaluate_run, format_table, load_run
+from legibot_jax.evaluation.commands import register
 from legibot_jax.evaluation.handmade import fake_run, polyline_trajectory
 from legibot_jax.scenario import load_scenario
 

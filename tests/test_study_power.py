@@ -7,7 +7,8 @@ import pytest
 from scipy import optimize, stats
 
 from legibot_jax.errors import InputError
-from legibot_jax.evaluation import power_wmw, power_wmw_details, register
+from legibot_jax.evaluation import power_wmw, power_wmw_details
+from legibot_jax.evaluation.commands import register
 from legibot_jax.evaluation.study import _t_power
 
 

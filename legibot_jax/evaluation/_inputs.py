@@ -10,14 +10,16 @@ import numpy as np
 from legibot_jax.errors import InputError
 
 
-def as_trajectory(trajectory: Any, field: str = "trajectory") -> np.ndarray:
+def as_trajectory(trajectory: Any, field: str = "trajectory", *, min_samples: int = 1) -> np.ndarray:
     """A validated ``(N, 4)`` float64 trajectory with rows ``[t s, x m, y m, yaw rad]``.
 
     Accepts an array-like of shape ``(N, 3)`` (``t, x, y``; yaw is then filled with 0) or ``(N, 4)``,
     a ``RunResult``-like object with a ``.trajectory`` attribute, or a run dict with a ``"trajectory"`` key.
+    A run to evaluate needs ``min_samples=2``.
 
     Raises:
-        InputError: not a finite ``(N ≥ 1, 3|4)`` array, or times not non-decreasing.
+        InputError: not a finite ``(N ≥ 1, 3|4)`` array, fewer than ``min_samples`` rows, or times not
+            non-decreasing.
     """
     if isinstance(trajectory, dict):
         if "trajectory" not in trajectory:
@@ -40,6 +42,8 @@ def as_trajectory(trajectory: Any, field: str = "trajectory") -> np.ndarray:
     if np.any(dt < 0):
         bad = int(np.argmax(dt < 0)) + 1
         raise InputError(f"{field}[{bad}][0]", "non-decreasing times t (s)", float(a[bad, 0]))
+    if len(a) < min_samples:
+        raise InputError(field, f"at least {min_samples} samples", len(a))
     return a
 
 

@@ -11,8 +11,13 @@ import argparse
 import json
 import math
 
-from legibot_jax.errors import InputError
-from legibot_jax.tables import format_cell, format_table  # noqa: F401  (format_table re-exported)
+from legibot_jax.evaluation.evaluate import compare_planners, evaluate_run_file, load_run, summary_row
+from legibot_jax.evaluation.render import render_study_stimuli
+from legibot_jax.evaluation.study import analyze_responses, power_wmw_details
+from legibot_jax.evaluation.study_site import build_study
+from legibot_jax.scenario import load_scenario
+from legibot_jax.sim import simulate
+from legibot_jax.tables import format_cell, format_table
 
 
 # ---- handlers ------------------------------------------------------------------------------------------
@@ -23,9 +28,6 @@ def _observer_kw(args) -> dict:
 
 def cmd_evaluate(args) -> int:
     """``legibot evaluate SCENARIO RUN.json [RUN.json …] [--json]``."""
-    from legibot_jax.evaluation.evaluate import evaluate_run_file, summary_row
-    from legibot_jax.scenario import load_scenario
-
     scn = load_scenario(args.scenario)
     evs = [evaluate_run_file(scn, p, **_observer_kw(args)) for p in args.runs]
     if args.json:
@@ -37,8 +39,6 @@ def cmd_evaluate(args) -> int:
 
 def cmd_compare(args) -> int:
     """``legibot compare [SCENARIO …] --out DIR``."""
-    from legibot_jax.evaluation.evaluate import compare_planners
-
     res = compare_planners(args.scenarios or None, args.out, seed=args.seed, **_observer_kw(args))
     print(res["table"])
     print()
@@ -68,19 +68,10 @@ def _ci(ci) -> str:
 
 def cmd_study_render(args) -> int:
     """``legibot study render SCENARIO --planner P --viewpoint OBSERVER --out DIR [--run RUN.json]``."""
-    from legibot_jax.evaluation.evaluate import load_run
-    from legibot_jax.evaluation.render import render_study_stimuli
-    from legibot_jax.scenario import load_scenario
-
     scn = load_scenario(args.scenario)
     if args.run:
-        run = load_run(args.run)
-        if "scenario" in run and run["scenario"] != scn.name:
-            raise InputError("scenario", f"a run of scenario {scn.name!r}", run["scenario"], source=args.run)
-        traj = run["trajectory"]
+        traj = load_run(args.run, scn)["trajectory"]
     else:
-        from legibot_jax.sim import simulate
-
         traj = simulate(scn, planner=args.planner).trajectory
     hfov = None if args.hfov_deg is None else math.radians(args.hfov_deg)
     man = render_study_stimuli(scn, traj, args.viewpoint, args.out, fps=args.fps, width=args.width, height=args.height,
@@ -93,8 +84,6 @@ def cmd_study_render(args) -> int:
 
 def cmd_study_analyze(args) -> int:
     """``legibot study analyze responses.csv --out DIR [--treatment LABEL]``."""
-    from legibot_jax.evaluation.study import analyze_responses
-
     s = analyze_responses(args.responses, args.out, treatment=args.treatment, alternative=args.alternative,
                           alpha=args.alpha, seed=args.seed, n_resamples=args.resamples)
     if args.json:
@@ -120,8 +109,6 @@ def cmd_study_analyze(args) -> int:
 
 def cmd_study_build(args) -> int:
     """``legibot study build SCENARIO… --planners legible,baseline --out DIR [--trials 2] …``."""
-    from legibot_jax.evaluation.study_site import build_study
-
     m = build_study(args.scenarios, args.out, planners=args.planners, trials=args.trials,
                     completion_url=args.completion_url, seed=args.seed, stimuli=args.stimuli, force=args.force,
                     jspsych=args.jspsych, viewpoint=args.viewpoint, fps=args.fps, width=args.width,
@@ -136,8 +123,6 @@ def cmd_study_build(args) -> int:
 
 def cmd_study_power(args) -> int:
     """``legibot study power --effect-size D --alpha A --power P [--tails 1|2]``."""
-    from legibot_jax.evaluation.study import power_wmw_details
-
     r = power_wmw_details(args.effect_size, args.alpha, args.power, args.tails)
     if args.json:
         print(json.dumps(r, indent=1))

@@ -10,12 +10,16 @@ import numpy as np
 
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation._inputs import as_trajectory, prior_vector
-from legibot_jax.evaluation.legibility import (PARTIAL_ENDS, check_observer_params, correctness,
+from legibot_jax.evaluation.legibility import (PARTIAL_ENDS, correctness,
                                                dragan_legibility, eq11_score, partial_end_indices)
-from legibot_jax.evaluation.metrics import check_scenario_trajectory, navigation_metrics
+from legibot_jax.evaluation.metrics import navigation_metrics
 from legibot_jax.evaluation.observer import goal_posterior, observer_index
+from legibot_jax.evaluation.plots import bar_with_ci, grouped_bars_with_ci
 from legibot_jax.evaluation.study import bootstrap_ci, planner_order
 from legibot_jax.outputs import atomic_path, write_json
+from legibot_jax.scenario import load_scenario, restaurant_scenarios
+from legibot_jax.sim import simulate as simulate_closed_loop
+from legibot_jax.tables import format_table
 
 #: Default simulated-observer parameters (README table).
 DEFAULT_OBSERVER = {"beta": 1.0, "prior": None, "fov_gating": True, "margin": 0.1}
@@ -48,9 +52,9 @@ def evaluate_run(scenario, trajectory, *, beta: float = 1.0, prior=None, fov_gat
         The observer's ``answer`` is ``target`` / ``other`` when the arg-max leads the runner-up by
         ``margin`` or more, ``unsure`` otherwise.
     """
-    traj = check_scenario_trajectory(scenario, trajectory)
-    beta, margin = check_observer_params(beta, margin)
-    post = goal_posterior(scenario, traj, beta=beta, prior=prior, fov_gating=fov_gating, model=observer_model)
+    traj = as_trajectory(trajectory, min_samples=2)
+    post = goal_posterior(  # validates beta, prior, the observer model
+        scenario, traj, beta=beta, prior=prior, fov_gating=fov_gating, model=observer_model)
     idx = partial_end_indices(traj)
     beliefs = post[idx]
     target = scenario.target_index
@@ -89,17 +93,18 @@ def _observer_json(model: dict, scenario) -> dict:
             "prior": "uniform" if prior is None else prior_vector(prior, len(scenario.goals)).tolist()}
 
 
-def load_run(path) -> dict:
+def load_run(path, scenario=None) -> dict:
     """Read and validate a run.json (``legibot simulate``'s output).
 
-    Required: ``trajectory`` (rows ``[t, x, y, yaw]``). Used when present: ``scenario`` (name),
-    ``planner``, ``reached``, ``collisions``.
+    Required: ``trajectory`` (rows ``[t, x, y, yaw]``, at least 2). Used when present: ``scenario``
+    (name; with ``scenario`` given it must be that scenario's), ``planner``, ``reached``, ``collisions``.
 
     Returns:
         The parsed dict with ``trajectory`` replaced by an ``(N, 4)`` float array.
 
     Raises:
-        InputError: a missing or unreadable file, invalid JSON, or a bad field (named, with the file).
+        InputError: a missing or unreadable file, invalid JSON, a bad field (named, with the file), or
+            a run of another scenario.
     """
     p = Path(path)
     src = str(p)
@@ -116,22 +121,20 @@ def load_run(path) -> dict:
     if "trajectory" not in data:
         raise InputError("trajectory", "a list of [t, x, y, yaw] rows (required)", "missing", source=src)
     try:
-        traj = as_trajectory(data["trajectory"])
-        if len(traj) < 2:
-            raise InputError("trajectory", "at least 2 samples", len(traj))
+        traj = as_trajectory(data["trajectory"], min_samples=2)
     except InputError as e:
         raise InputError(e.field, e.expected, e.got, source=src) from None
     for key, kind in (("scenario", str), ("planner", str)):
         if key in data and not isinstance(data[key], kind):
             raise InputError(key, "a string", data[key], source=src)
+    if scenario is not None and "scenario" in data and data["scenario"] != scenario.name:
+        raise InputError("scenario", f"a run of scenario {scenario.name!r}", data["scenario"], source=src)
     return {**data, "trajectory": traj}
 
 
 def evaluate_run_file(scenario, path, **observer) -> dict:
     """:func:`evaluate_run` on a run.json, checked to belong to ``scenario``; adds ``run`` and ``planner``."""
-    run = load_run(path)
-    if "scenario" in run and run["scenario"] != scenario.name:
-        raise InputError("scenario", f"a run of scenario {scenario.name!r}", run["scenario"], source=str(path))
+    run = load_run(path, scenario)
     ev = evaluate_run(scenario, run["trajectory"], **observer)
     ev = {"run": str(path), "planner": run.get("planner"), **ev}
     ev["simulator"] = {k: run[k] for k in ("reached", "collisions") if k in run}
@@ -143,7 +146,7 @@ def evaluate_run_file(scenario, path, **observer) -> dict:
 
 
 def summary_row(ev: dict) -> dict:
-    """The table row of one evaluation (for :func:`~legibot_jax.evaluation.commands.format_table`)."""
+    """The table row of one evaluation (for :func:`~legibot_jax.tables.format_table`)."""
     m = ev["metrics"]
     row = {"scenario": ev["scenario"]}
     if ev.get("planner") is not None:
@@ -160,8 +163,6 @@ def summary_row(ev: dict) -> dict:
 
 def default_compare_scenarios() -> list[str]:
     """The built-in restaurant scenarios (S1 and S2, both targets)."""
-    from legibot_jax.scenario import restaurant_scenarios
-
     return list(restaurant_scenarios())
 
 
@@ -185,10 +186,7 @@ def compare_planners(scenarios: Sequence | None = None, out_dir=None, *, simulat
         L_soft_ci95, correct_rate: [3], correct_ci95: [[lo, hi]×3], path_length_mean, success_rate}},
         "path_length_ratio": {scenario: legible / baseline}, "table": str}``.
     """
-    from legibot_jax.scenario import load_scenario
-
-    if simulate is None:
-        from legibot_jax.sim import simulate  # the closed loop
+    simulate = simulate_closed_loop if simulate is None else simulate
     names = default_compare_scenarios() if not scenarios else list(scenarios)
     scns = [s if hasattr(s, "goals") else load_scenario(s) for s in names]
     evaluations, runs = [], {}
@@ -221,8 +219,6 @@ def compare_planners(scenarios: Sequence | None = None, out_dir=None, *, simulat
             bl = next(e for e in evaluations if e["scenario"] == scn.name and e["planner"] == "baseline")
             b = bl["metrics"]["path_length"]
             ratio[scn.name] = lg["metrics"]["path_length"] / b if b > 0 else None
-    from legibot_jax.evaluation.commands import format_table
-
     table = format_table([summary_row(e) for e in evaluations])
     result = {"scenarios": [s.name for s in scns], "planners": order, "observer_model": _observer_json({**DEFAULT_OBSERVER, **observer}, scns[0]),
               "bootstrap": {"n_resamples": n_resamples, "seed": seed, "over": "scenarios"},
@@ -234,8 +230,6 @@ def compare_planners(scenarios: Sequence | None = None, out_dir=None, *, simulat
         with atomic_path(out / "compare.txt") as tmp:
             tmp.write_text(table + "\n", encoding="utf-8")
         if plots:
-            from legibot_jax.evaluation.plots import bar_with_ci, grouped_bars_with_ci
-
             bar_with_ci(out / "legibility.png", order, [per[p]["L_hard_mean"] for p in order],
                         [per[p]["L_hard_ci95"][0] for p in order], [per[p]["L_hard_ci95"][1] for p in order],
                         ylabel="simulated-observer L (hard)", title="L per planner (mean over scenarios, 95 % CI)",

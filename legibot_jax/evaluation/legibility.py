@@ -13,7 +13,7 @@ import numpy as np
 from scipy.integrate import trapezoid
 
 from legibot_jax.errors import InputError
-from legibot_jax.evaluation._inputs import as_trajectory, positive, probability
+from legibot_jax.evaluation._inputs import as_trajectory, probability
 from legibot_jax.evaluation.observer import goal_posterior
 
 #: Ends of the three partials as fractions of the run's duration.
@@ -149,8 +149,3 @@ def dragan_legibility(scenario, trajectory, beta: float = 1.0, prior=None, fov_g
         return float(p[0])
     f = duration - t
     return float(trapezoid(p * f, t) / trapezoid(f, t))
-
-
-def check_observer_params(beta: float, margin: float) -> tuple[float, float]:
-    """Validate β (≥ 0, 1/m) and the hard margin (in [0, 1))."""
-    return positive(beta, "beta", allow_zero=True), probability(margin, "margin", lo_open=False)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from legibot_jax.errors import InputError
 from legibot_jax.evaluation._inputs import as_trajectory, positive
 from legibot_jax.evaluation.observer import in_field_of_view
 from legibot_jax.obstacles import clearance
@@ -261,11 +260,3 @@ def navigation_metrics(scenario, trajectory, *, intimate: float = INTIMATE_DISTA
         "heading_reversals": int(heading_reversals(traj, reversal_threshold)),
         "target_visibility_pct": float(100.0 * vis.mean()) if vis is not None else None,
     }
-
-
-def check_scenario_trajectory(scenario, trajectory) -> np.ndarray:
-    """Validate a trajectory for a scenario (at least 2 samples)."""
-    traj = as_trajectory(trajectory)
-    if len(traj) < 2:
-        raise InputError("trajectory", "at least 2 samples", len(traj))
-    return traj

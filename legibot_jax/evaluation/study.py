@@ -22,6 +22,7 @@ from scipy import special, stats
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation._inputs import positive, probability
 from legibot_jax.evaluation.legibility import EQ11_WEIGHTS
+from legibot_jax.evaluation.plots import bar_with_ci, grouped_bars_with_ci
 from legibot_jax.outputs import atomic_path, write_json
 
 #: Required columns of responses.csv, in the documented order.
@@ -592,8 +593,6 @@ def analyze_responses(csv_path, out_dir, *, treatment: str | None = None, altern
         tmp.write_text(buf.getvalue(), encoding="utf-8")
     del buf
     if plots:
-        from legibot_jax.evaluation.plots import bar_with_ci, grouped_bars_with_ci
-
         bar_with_ci(out / "legibility.png", planners, [per_planner[p]["L_mean"] for p in planners],
                     [per_planner[p]["L_ci95"][0] for p in planners], [per_planner[p]["L_ci95"][1] for p in planners],
                     ylabel="legibility score L (Eq. 11)", points=[scores.L[sel[p]] for p in planners],
