@@ -89,3 +89,20 @@ def test_tune_bad_target_exits_2(tmp_path):
     assert main(["tune", SCN[0], *SMALL, "--target-legibility", "0.5", "--open-loop", "--refine", "gradient"]) == 2
     assert main(["tune", SCN[0], *SMALL, "--target-legibility", "0.5", "--mu", "-1"]) == 2
     assert main(["tune", SCN[0], *SMALL, "--target-legibility", "0.9", "--out", str(tmp_path / "c.json")]) == 2
+
+
+def test_help_defaults_come_from_the_library(monkeypatch, capsys):
+    """The grids, batch size and tune defaults in the help are the library's values, not typed copies."""
+    from legibot_jax import cli
+    from legibot_jax.sweep import DEFAULT_BATCH, ranges, tuning
+
+    monkeypatch.setitem(ranges.DEFAULT_GRIDS, "lambda_sim", "0:7:8")
+    for cmd in ("sweep", "tune"):
+        with pytest.raises(SystemExit):
+            cli.build_parser().parse_args([cmd, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert "λ_sim grid, inclusive (default 0:7:8)" in text and "(default 0:4:17)" in text
+        assert f"(default {DEFAULT_BATCH}; rounded up" in text
+    assert f"ascent steps (default {tuning.DEFAULT_GRADIENT_STEPS})" in text
+    assert f"refinement (default {tuning.DEFAULT_REFINE_POINTS})" in text
+    assert f"overhead (default {tuning.DEFAULT_MU:g})" in text

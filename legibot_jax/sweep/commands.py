@@ -11,18 +11,26 @@ Both validate every argument before planning; bad input raises :class:`~legibot_
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 
+import jax
+
 from legibot_jax.argtypes import assignment
-from legibot_jax.batching import DEFAULT_BATCH
+from legibot_jax.batching import DEFAULT_BATCH, resolve_devices
+from legibot_jax.cli import add_objective_args, with_objective_args
 from legibot_jax.errors import InputError
-from legibot_jax.sweep.ranges import DEFAULT_AXES, DEFAULT_GRIDS, short_name
-from legibot_jax.sweep.tuning import DEFAULT_GRADIENT_STEPS, DEFAULT_MU, DEFAULT_REFINE_POINTS
+from legibot_jax.outputs import atomic_path, write_json
+from legibot_jax.rollout import RolloutConfig, rollout_scene
+from legibot_jax.scenario import load_scenario
+from legibot_jax.sweep.grid import common_config, sweep
+from legibot_jax.sweep.plot import plot_sweep
+from legibot_jax.sweep.ranges import DEFAULT_AXES, DEFAULT_GRIDS, parse_axes, parse_range, short_name
+from legibot_jax.sweep.tuning import DEFAULT_GRADIENT_STEPS, DEFAULT_MU, DEFAULT_REFINE_POINTS, tune
 
 
 def _float_arg(text: str, field: str) -> float:
-    import math
-
     try:
         v = float(text)
     except (TypeError, ValueError):
@@ -59,8 +67,6 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="score one open-loop plan (the first w-step horizon) per grid point instead of a closed-loop "
                         "run to the goal (faster; the old score)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    from legibot_jax.cli import add_objective_args
-
     add_objective_args(p)
 
 
@@ -78,8 +84,6 @@ def _positive_int(text, field: str) -> int | None:
 
 def split_cpu(n: int) -> bool:
     """Ask JAX for ``n`` CPU devices; False (and nothing changes) once its backends have started."""
-    import jax
-
     try:
         jax.config.update("jax_num_cpu_devices", int(n))
     except RuntimeError:
@@ -89,17 +93,12 @@ def split_cpu(n: int) -> bool:
 
 def _sweep_inputs(args) -> dict:
     """Validate the shared arguments (before any planning) into :func:`legibot_jax.sweep.sweep` keywords."""
-    import os
-
     if args.cpu_devices == "auto":
         cpu = os.cpu_count() or 1
     else:
         cpu = _positive_int(args.cpu_devices, "--cpu-devices")
     if cpu > 1 or args.cpu_devices != "auto":
         split_cpu(cpu)
-    from legibot_jax.scenario import load_scenario
-    from legibot_jax.sweep import common_config, parse_range, resolve_devices
-
     axes = _axes(args)
     if axes is None:
         axes = {name: parse_range(getattr(args, name) or grid, f"--{name.replace('_', '-')}", weight=name)
@@ -113,8 +112,6 @@ def _sweep_inputs(args) -> dict:
     iters = _positive_int(args.iters, "--iters")
     batch = _positive_int(args.batch_size, "--batch-size") or DEFAULT_BATCH
     devices = _positive_int(args.devices, "--devices")
-    from legibot_jax.cli import with_objective_args
-
     scns = [with_objective_args(load_scenario(s), args) for s in args.scenarios]
     cfg = common_config(scns)
     if horizon is not None:
@@ -129,8 +126,6 @@ def _sweep_inputs(args) -> dict:
     if devices is not None:
         resolve_devices(devices)
     if not args.open_loop:
-        from legibot_jax.rollout import RolloutConfig, rollout_scene
-
         rcfg = RolloutConfig(cfg)
         for s in scns:
             rollout_scene(s, rcfg)  # people, schedules and limits checked before compiling
@@ -145,8 +140,6 @@ def _axes(args) -> dict | None:
         InputError: naming ``--axis`` (or ``--axis NAME``): not exactly two different registered weights,
             a bad grid, or ``--axis`` with ``--lambda-sim``/``--lambda-fov``.
     """
-    from legibot_jax.sweep import parse_axes
-
     given = getattr(args, "axis", None)
     if not given:
         return None
@@ -166,9 +159,6 @@ def _check_out(path: str, field: str, suffixes: tuple[str, ...]) -> None:
 
 
 def _cmd_sweep(args) -> int:
-    from legibot_jax.outputs import write_json
-    from legibot_jax.sweep import plot_sweep, sweep
-
     _check_out(args.out, "--out", (".json",))
     if args.plot:
         _check_out(args.plot, "--plot", (".png", ".pdf", ".svg"))
@@ -201,9 +191,6 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_tune(args) -> int:
-    from legibot_jax.outputs import atomic_path, write_json
-    from legibot_jax.sweep import tune
-
     target = _float_arg(args.target_legibility, "--target-legibility")
     if not 0.0 <= target <= 1.0:
         raise InputError("--target-legibility", "a number in [0, 1]", args.target_legibility)

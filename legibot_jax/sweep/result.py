@@ -8,7 +8,6 @@ import math
 import numpy as np
 
 from legibot_jax.errors import InputError
-from legibot_jax.sweep.ranges import DEFAULT_AXES
 from legibot_jax.sweep.scoring import nanmean0, pareto_front
 from legibot_jax.types import PlannerConfig, Status
 
@@ -113,11 +112,6 @@ class SweepResult:
     def lambda_fov(self) -> np.ndarray:
         """``(N1,)`` the second axis' values (λ_fov with the default axes); kept from the λ-only API."""
         return self.values[1]
-
-    @property
-    def is_default_axes(self) -> bool:
-        """Whether the axes are λ_sim × λ_fov."""
-        return tuple(self.axes) == DEFAULT_AXES
 
     def at(self, i: int, j: int) -> dict[str, float]:
         """The weights of grid point ``(i, j)``: ``{axes[0]: values[0][i], axes[1]: values[1][j]}``."""
