@@ -10,7 +10,15 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from legibot_jax.scenario import restaurant_scenarios
+from legibot_jax.argtypes import (add_objective_args, add_weight_args, load_with_overrides, positive_float,
+                                  with_objective_args)
+from legibot_jax.evaluation import evaluate_run
+from legibot_jax.outputs import write_json
+from legibot_jax.ros2.record import BagRecorder
+from legibot_jax.scenario import load_scenario, restaurant_scenarios
+from legibot_jax.sim.animate import animate_run, plot_runs
+from legibot_jax.sim.loop import shared_planner, simulate
+from legibot_jax.stack.bus import Bus
 from legibot_jax.tables import format_table
 
 
@@ -29,8 +37,6 @@ def run_row(run) -> dict:
         "replan_med_ms": float(np.median(lat) * 1e3) if len(lat) else float("nan"),
         "replan_p95_ms": float(np.percentile(lat, 95) * 1e3) if len(lat) else float("nan"),
     }
-    from legibot_jax.evaluation import evaluate_run
-
     ev = evaluate_run(run.scenario.with_target(run.target_index), run.trajectory)
     row["L_hard"] = float(ev["L_hard"])
     row["L_soft"] = float(ev["L_soft"])
@@ -38,17 +44,10 @@ def run_row(run) -> dict:
 
 
 def _cmd_simulate(args) -> int:
-    from legibot_jax.cli import load_with_overrides
-    from legibot_jax.outputs import write_json
-    from legibot_jax.sim.loop import simulate
-
     scn = load_with_overrides(args)
     bus = None
     recorder = None
     if args.record:
-        from legibot_jax.ros2.record import BagRecorder
-        from legibot_jax.stack.bus import Bus
-
         bus = Bus()
         recorder = BagRecorder(args.record)
         recorder.attach(bus)
@@ -58,12 +57,8 @@ def _cmd_simulate(args) -> int:
         run = simulate(scn, args.planner, perception=None if args.perception == "ground-truth" else args.perception,
                        bus=bus, max_time=args.max_time, check_deadline=True)
         if args.plot:
-            from legibot_jax.sim.animate import plot_runs
-
             plot_runs(scn, {args.planner: run}, args.plot)
         if args.gif:
-            from legibot_jax.sim.animate import animate_run
-
             animate_run(run, args.gif)
         write_json(args.out, run.to_json())
     print(format_table([run_row(run)]))
@@ -75,13 +70,6 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    from legibot_jax.outputs import write_json
-    from legibot_jax.scenario import load_scenario
-    from legibot_jax.sim.animate import animate_run, plot_runs
-    from legibot_jax.sim.loop import shared_planner, simulate
-
-    from legibot_jax.cli import with_objective_args
-
     out = Path(args.out)
     scenarios = [with_objective_args(load_scenario(s), args) for s in (args.scenarios or restaurant_scenarios())]
     t0 = time.perf_counter()
@@ -113,9 +101,7 @@ def _cmd_demo(args) -> int:
 
 
 def register(sub) -> None:
-    from legibot_jax.argtypes import positive_float
-    from legibot_jax.cli import add_objective_args, add_weight_args
-
+    """Add ``simulate`` and ``demo`` to the main CLI's ``subparsers``."""
     p = sub.add_parser("simulate", help="run the closed loop on the simulated base and write run.json")
     p.add_argument("scenario", help="a scenario .toml file or a built-in name")
     p.add_argument("--planner", choices=("legible", "baseline"), default="legible")

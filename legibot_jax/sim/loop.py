@@ -7,6 +7,7 @@ robot without importing this package); they are re-exported here for callers of 
 
 from __future__ import annotations
 
+from legibot_jax.perception.nodes import SyntheticPerception
 from legibot_jax.robot.limits import RobotLimits
 from legibot_jax.robot.sim_base import SimulatedBase
 from legibot_jax.scenario import Scenario
@@ -29,7 +30,5 @@ def simulate(scenario: Scenario, planner: str = "legible", weights: Weights | No
     control_dt = 1.0 / kw.get("control_rate", 20.0)
     base = SimulatedBase(scenario.robot.xy, scenario.robot.yaw, limits, control_dt)
     if kw.get("perception") == "synthetic":
-        from legibot_jax.perception.nodes import SyntheticPerception
-
         kw["perception"] = SyntheticPerception(scenario, seed=kw.pop("seed", 0))
     return run_closed_loop(scenario, base, planner=planner, weights=weights, clock=SimClock(base), **kw)

@@ -17,9 +17,8 @@ import sys
 
 import jax
 
-from legibot_jax.argtypes import assignment
+from legibot_jax.argtypes import add_objective_args, assignment, with_objective_args
 from legibot_jax.batching import DEFAULT_BATCH, resolve_devices
-from legibot_jax.cli import add_objective_args, with_objective_args
 from legibot_jax.errors import InputError
 from legibot_jax.outputs import atomic_path, write_json
 from legibot_jax.rollout import RolloutConfig, rollout_scene
