@@ -171,3 +171,24 @@ def test_cli_tune_axis_writes_the_chosen_weights(tmp_path, capsys):
     assert evidence["choice"]["axes"] == ["lambda_sim", "clearance"]
     assert evidence["sweeps"][0]["axes"] == ["lambda_sim", "clearance"]
     assert "clearance = " in capsys.readouterr().out
+
+
+def test_the_batch_runner_sits_below_the_rollout_and_the_sweep():
+    """``legibot_jax.batching`` imports neither; the rollout imports it, not the sweep (no cycle, any import order)."""
+    import importlib.util
+    import os
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("import_graph", root / "tools" / "import_graph.py")
+    graph = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(graph)
+    edges = {(a, b) for a, b, _ in graph.edges(root / "legibot_jax")}
+    assert ("legibot_jax.rollout", "legibot_jax.batching") in edges
+    assert not [e for e in edges if e[0] == "legibot_jax.rollout" and e[1].startswith("legibot_jax.sweep")]
+    assert not [e for e in edges if e[0] == "legibot_jax.batching"
+                and e[1].split(".")[1] in ("rollout", "sweep", "evaluation", "sim")]
+    code = ("import legibot_jax.rollout as r, legibot_jax.sweep as s, legibot_jax.batching as b; "
+            "assert r.shard_batch is b.shard_batch and s.run_batches is b.run_batches")
+    subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "JAX_PLATFORMS": "cpu"})

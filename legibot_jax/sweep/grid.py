@@ -28,7 +28,7 @@ from legibot_jax.evaluation._inputs import positive
 from legibot_jax.optimize import baseline_weights
 from legibot_jax.rollout import RolloutConfig, default_steps, rollout_fn, rollout_scene
 from legibot_jax.scenario import Scenario, load_scenario
-from legibot_jax.sweep.ranges import DEFAULT_LAMBDA_FOV, DEFAULT_LAMBDA_SIM, parse_axes
+from legibot_jax.sweep.ranges import DEFAULT_AXES, DEFAULT_LAMBDA_FOV, DEFAULT_LAMBDA_SIM, parse_axes
 from legibot_jax.sweep.result import SweepResult
 from legibot_jax.sweep.scoring import overheads, score_path, score_trajectory
 from legibot_jax.types import PlannerConfig, Status, Weights
@@ -130,7 +130,7 @@ def sweep(scenarios, lambda_sim=DEFAULT_LAMBDA_SIM, lambda_fov=DEFAULT_LAMBDA_FO
             or a scenario without observers (the legibility score needs O*).
     """
     scns = as_scenarios(scenarios)
-    names, (g0, g1) = parse_axes(axes if axes is not None else {"lambda_sim": lambda_sim, "lambda_fov": lambda_fov})
+    names, (g0, g1) = parse_axes(axes if axes is not None else dict(zip(DEFAULT_AXES, (lambda_sim, lambda_fov))))
     beta = positive(beta, "beta", allow_zero=True)
     cfg = config or common_config(scns)
     base_w = base_weights(scns, weights)
