@@ -1,7 +1,11 @@
 """The ``legibot`` command line.
 
 Every command validates its input before doing any work; bad input prints
-``error: <field>: expected ...`` and exits with status 2, writing no output file.
+``error: <field>: expected ...`` and exits with status 2, writing no output file. The checks are the
+library's (where the input enters it: the scenario loader, ``PlannerConfig``, ``RobotLimits``, the
+weight registry, the evaluator); :func:`main` maps their :class:`~legibot_jax.errors.InputError` to
+exit status 2 and adds none of its own (argparse's ``type=`` converters in :mod:`legibot_jax.argtypes`
+check only the form of a value).
 """
 
 from __future__ import annotations
@@ -10,10 +14,19 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 from pathlib import Path
 
-from legibot_jax.argtypes import finite_float, non_negative_int, positive_float, positive_int, weight_assignment
+from legibot_jax.argtypes import (OBJECTIVE_FLAGS, WEIGHT_FLAGS, add_objective_args, add_weight_args,  # noqa: F401
+                                  load_with_overrides, non_negative_int, objective_overrides, positive_int,
+                                  weight_overrides, with_objective_args)
 from legibot_jax.errors import InputError
+from legibot_jax.fuzz import fuzz_planner
+from legibot_jax.outputs import check_output_dir, check_output_file, write_json
+from legibot_jax.plan_once import plan_scenario
+from legibot_jax.plotting import plot_plan
+from legibot_jax.scenario import builtin_scenarios, load_scenario
+from legibot_jax.scenario_random import write_random_restaurants
 
 #: Modules that add subcommands through ``register(subparsers)``.
 COMMAND_MODULES = (
@@ -70,8 +83,6 @@ def check_output_options(parser: argparse.ArgumentParser, args) -> None:
     Raises:
         InputError: naming the option.
     """
-    from legibot_jax.outputs import check_output_dir, check_output_file
-
     sp = _chosen_parser(parser, getattr(args, "func", None))
     if sp is None:
         return
@@ -86,130 +97,10 @@ def check_output_options(parser: argparse.ArgumentParser, args) -> None:
             check_output_file(value, flag)
 
 
-def load_with_overrides(args) -> "object":
-    """Load ``args.scenario`` and apply the ``--weight``, ``--lambda-sim``, ``--lambda-fov``, ``--horizon`` overrides."""
-    import dataclasses
-
-    from legibot_jax.scenario import load_scenario
-
-    scn = load_scenario(args.scenario)
-    over = {**scn.planner, **weight_overrides(args)}
-    if getattr(args, "horizon", None) is not None:
-        over["horizon"] = args.horizon
-    scn = dataclasses.replace(scn, planner=over)
-    try:
-        scn = with_objective_args(scn, args)
-        scn.config, scn.weights  # validate
-    except InputError as e:
-        if e.field == "planner.horizon" and getattr(args, "horizon", None) is not None:
-            raise InputError("--horizon", e.expected, e.got) from None
-        raise
-    return scn
-
-
-#: ``PlannerConfig`` fields that choose the legibility objective, and their CLI flags.
-OBJECTIVE_FLAGS = {"sim_form": "--sim-form", "observers": "--observers"}
-
-
-def add_objective_args(p: argparse.ArgumentParser) -> None:
-    """``--sim-form`` and ``--observers`` (the scenario's ``[planner]`` values otherwise)."""
-    from legibot_jax.types import OBSERVER_SETS, SIM_FORMS
-
-    p.add_argument("--sim-form", metavar="FORM", help=f"C_Sim form: {', '.join(SIM_FORMS)} "
-                   "(default: the scenario's planner.sim_form, else default)")
-    p.add_argument("--observers", metavar="WHO", help=f"who must read the intent: {', '.join(OBSERVER_SETS)} "
-                   "(default: the scenario's planner.observers, else target)")
-
-
-def objective_overrides(args) -> dict:
-    """The ``PlannerConfig`` overrides given by ``--sim-form`` / ``--observers``, checked.
-
-    Raises:
-        InputError: naming the flag and ``planner.sim_form`` / ``planner.observers``.
-    """
-    from legibot_jax.types import OBSERVER_SETS, SIM_FORMS
-
-    over = {}
-    for key, allowed in (("sim_form", SIM_FORMS), ("observers", OBSERVER_SETS)):
-        v = getattr(args, key, None)
-        if v is None:
-            continue
-        if v not in allowed:
-            raise InputError(f"{OBJECTIVE_FLAGS[key]} (planner.{key})", " or ".join(f'"{a}"' for a in allowed), v)
-        over[key] = v
-    return over
-
-
-def with_objective_args(scn, args):
-    """``scn`` with the ``--sim-form`` / ``--observers`` overrides in its ``[planner]`` table, validated.
-
-    Raises:
-        InputError: naming the flag (and the ``planner.`` field) of a bad value or combination.
-    """
-    import dataclasses
-
-    over = objective_overrides(args)
-    if not over:
-        return scn
-    scn = dataclasses.replace(scn, planner={**scn.planner, **over})
-    try:
-        scn.config
-    except InputError as e:
-        key = e.field[len("planner."):] if e.field.startswith("planner.") else None
-        if key in over:
-            raise InputError(f"{OBJECTIVE_FLAGS[key]} ({e.field})", e.expected, e.got) from None
-        raise
-    return scn
-
-
-#: The weights that also have a flag of their own (``--lambda-sim X`` is ``--weight lambda_sim=X``).
-WEIGHT_FLAGS = {"lambda_sim": "--lambda-sim", "lambda_fov": "--lambda-fov"}
-
-
-def weight_overrides(args) -> dict[str, float]:
-    """The weights given by ``--weight NAME=VALUE`` (repeatable) and ``--lambda-sim`` / ``--lambda-fov``.
-
-    A flag of its own wins over ``--weight`` for the same weight.
-
-    Raises:
-        InputError: naming the option (``--weight NAME`` or the flag) on an unknown weight or a value
-            outside its registered range.
-    """
-    from legibot_jax.registry import check_weight
-
-    over = {}
-    for key, value in getattr(args, "weight", None) or ():
-        over[key] = check_weight(key, value, f"--weight {key}")
-    for key, flag in WEIGHT_FLAGS.items():
-        if getattr(args, key, None) is not None:
-            over[key] = check_weight(key, getattr(args, key), flag)  # InputError naming the flag and range
-    return over
-
-
-def add_weight_args(p: argparse.ArgumentParser) -> None:
-    """``--weight NAME=VALUE`` for every registered weight, plus ``--lambda-sim`` and ``--lambda-fov``."""
-    from legibot_jax.registry import spec, weight_names
-
-    for key, flag in WEIGHT_FLAGS.items():
-        s = spec(key)
-        p.add_argument(flag, type=finite_float,
-                       help=f"{key.replace('lambda_', 'λ_')} in [{s.low:g}, {s.high:g}] "
-                            f"(default: the scenario's, else {s.default:g})")
-    p.add_argument("--weight", type=weight_assignment, action="append", metavar="NAME=VALUE",
-                   help="set any weight (repeatable): " + ", ".join(weight_names()) + " (ranges and defaults: README, "
-                        "Parameters; default: the scenario's [planner] value, else the registered default)")
-    add_objective_args(p)
-
-
 def _cmd_plan(args) -> int:
-    from legibot_jax.outputs import write_json
-    from legibot_jax.plan_once import plan_scenario
-
     scn = load_with_overrides(args)
     report, plans = plan_scenario(scn)
     if args.plot:
-        from legibot_jax.plotting import plot_plan
-
         plot_plan(scn, args.plot, legible=plans["legible"].path, baseline=plans["baseline"].path,
                   expected=plans["legible"].expected_paths)
     write_json(args.out, report)
@@ -222,11 +113,7 @@ def _cmd_plan(args) -> int:
 
 
 def _cmd_scenarios(args) -> int:
-    from legibot_jax.scenario import builtin_scenarios, load_scenario
-
     if getattr(args, "scenarios_command", None) == "random":
-        from legibot_jax.scenario_random import write_random_restaurants
-
         paths = write_random_restaurants(args.out, args.n, args.seed, start=args.start)
         print(f"wrote {len(paths)} random restaurants (seed {args.seed}, scenes {args.start}–"
               f"{args.start + len(paths) - 1}) to {args.out}")
@@ -240,8 +127,6 @@ def _cmd_scenarios(args) -> int:
 
 
 def _cmd_fuzz(args) -> int:
-    from legibot_jax.fuzz import fuzz_planner
-
     res = fuzz_planner(args.n, seed=args.seed, batch=args.batch, progress=True)
     print(f"{res['n']} random scenes: {res['nonfinite']} non-finite plans, "
           f"{res['fallback']} non-finite fallbacks, {res['rate']:.0f} plans/s")
@@ -286,12 +171,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)  # argparse exits with status 2 on bad arguments
-    import warnings
-
     fmt = warnings.formatwarning
     warnings.formatwarning = lambda message, category, *a, **k: f"warning ({category.__name__}): {message}\n"
     try:
-        check_output_options(parser, args)  # before any import of JAX or any computation
+        check_output_options(parser, args)  # before any computation
         enable_compilation_cache()
         return int(args.func(args) or 0)
     except InputError as e:

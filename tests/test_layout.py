@@ -130,3 +130,74 @@ def test_the_simulator_reexports_the_one_loop():
 
     assert sim.run_closed_loop is loop.run_closed_loop and sim_loop.clearance_at is loop.clearance_at
     assert loop.PlannerNode is nodes.PlannerNode and loop.ControllerNode is nodes.ControllerNode
+
+
+# ---- the import graph is a DAG that follows the layers (issue 13, item 5) ------------------------------
+
+def _import_graph_tool():
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("import_graph", root / "tools" / "import_graph.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod, mod.edges(root / "legibot_jax")
+
+
+#: Upward imports that exist today, each to be removed by moving the module (not by adding to this list):
+#: the production loop and nodes in stack/ run the robot's controller, limits, safety filter and
+#: simulated base, which live in robot/.
+KNOWN_LAYER_VIOLATIONS = {
+    "legibot_jax.stack.loop (stack) -> legibot_jax.robot.controller (sim/robot/ros2/perception)",
+    "legibot_jax.stack.loop (stack) -> legibot_jax.robot.limits (sim/robot/ros2/perception)",
+    "legibot_jax.stack.loop (stack) -> legibot_jax.robot.safety (sim/robot/ros2/perception)",
+    "legibot_jax.stack.loop (stack) -> legibot_jax.robot.sim_base (sim/robot/ros2/perception)",
+    "legibot_jax.stack.nodes (stack) -> legibot_jax.robot.controller (sim/robot/ros2/perception)",
+}
+
+
+def test_the_import_graph_has_no_cycle():
+    tool, es = _import_graph_tool()
+    graph: dict[str, set[str]] = {}
+    for a, b, _ in es:
+        graph.setdefault(a, set()).add(b)
+    assert tool.cycles(graph) == []
+    # the tool finds a cycle when there is one
+    assert tool.cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_no_core_module_imports_anything_above_the_core():
+    tool, es = _import_graph_tool()
+    core = [m for m in {a for a, _, _ in es} | {b for _, b, _ in es} if tool.layer_of(m) == 0]
+    assert {"legibot_jax.costs", "legibot_jax.optimize", "legibot_jax.geometry", "legibot_jax.types"} <= set(core)
+    bad = [(a, b) for a, b, _ in es if tool.layer_of(a) == 0 and tool.layer_of(b) != 0]
+    assert bad == []
+    above = ("perception", "robot", "sim", "stack", "ros2", "evaluation", "sweep", "cli", "argtypes")
+    assert [(a, b) for a, b, _ in es if a in core and b.split(".")[1] in above] == []
+
+
+def test_every_module_has_a_layer_and_no_new_upward_import():
+    tool, es = _import_graph_tool()
+    bad = set(tool.layer_violations(es))
+    assert not [v for v in bad if v.endswith("in no layer")]
+    assert bad - KNOWN_LAYER_VIOLATIONS == set()
+    assert tool.layer_of("legibot_jax.evaluation.commands") == tool.layer_of("legibot_jax.cli") == len(tool.LAYERS) - 1
+    assert tool.layer_violations([("legibot_jax.costs", "legibot_jax.scenario", False)]) == [
+        "legibot_jax.costs (core) -> legibot_jax.scenario (scenario)"]
+
+
+def test_no_command_module_imports_the_cli_and_the_library_never_imports_a_command_module():
+    _, es = _import_graph_tool()
+    assert [a for a, b, _ in es if b == "legibot_jax.cli"] == []
+    assert [(a, b) for a, b, _ in es if b.endswith(".commands") and not a.endswith(".commands")
+            and a not in ("legibot_jax.cli",)] == []
+
+
+def test_function_local_internal_imports_are_gone_from_the_evaluation_simulator_and_cli():
+    # what remains function-local elsewhere is an optional dependency's module (qi, rosbags, mediapipe, ...)
+    _, es = _import_graph_tool()
+    mine = ("legibot_jax.evaluation", "legibot_jax.sim", "legibot_jax.cli", "legibot_jax.argtypes",
+            "legibot_jax.obstacles", "legibot_jax.geometry", "legibot_jax.robot.safety", "legibot_jax.perception.camera",
+            "legibot_jax.stack.loop")
+    assert [(a, b) for a, b, local in es if local and a.startswith(mine)] == []

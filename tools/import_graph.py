@@ -1,13 +1,19 @@
-"""Print the internal import graph of ``legibot_jax`` and check it for cycles.
+"""Print the internal import graph of ``legibot_jax`` and check it for cycles and against the layers.
 
 Usage::
 
-    python tools/import_graph.py [--package legibot_jax] [--edges] [--local]
+    python tools/import_graph.py [--package legibot_jax] [--edges] [--local] [--strict]
 
 Reads every module's source with :mod:`ast` (nothing is imported), lists each internal import edge
 ``a -> b`` (``(local)`` marks an import inside a function), and reports the strongly connected
 components of more than one module (import cycles), counting module-level and function-local imports
-alike. Exit status 1 when a cycle exists.
+alike. It then checks every edge against the layer order (:data:`LAYERS`)::
+
+    core ← scenario ← stack ← sim / robot / ros2 / perception ← evaluation ← commands
+
+A module may import modules of its own layer or of a layer to its left; an import to the right, or a
+module that no layer claims, is a violation. Exit status 1 when a cycle exists (with ``--strict``, also
+on a layer violation).
 """
 
 from __future__ import annotations
@@ -16,6 +22,59 @@ import argparse
 import ast
 import sys
 from pathlib import Path
+
+
+#: The layers, lowest first: ``(name, members)``. A member is a module name relative to the package
+#: (``""`` is the package's ``__init__``); it claims that module and its submodules, the longest member
+#: wins, and a module named ``*.commands`` (a CLI command module) is always in ``commands``.
+#:
+#: * core: the planner (pure JAX on pytrees) and leaf utilities with no internal imports.
+#: * scenario: scenario files and everything defined on a scenario (its obstacles, plots of it).
+#: * stack: the bus, its messages and the production nodes and loop.
+#: * sim / robot / ros2 / perception: what produces and consumes the stack's messages (the simulator
+#:   and the batched JAX rollout, drives, the ROS 2 bridge, sensors). Perception sits here, beside
+#:   the drives: it turns sensors into stack messages and needs the stack, while the evaluation
+#:   above it may use its camera model.
+#: * evaluation: what scores runs (the evaluator, the user study, sweeps and tuning).
+#: * commands: the CLI, its shared options and the command modules.
+LAYERS = (
+    ("core", ("errors", "registry", "types", "geometry", "cost_primitives", "costs", "legibility_objectives",
+              "optimize", "planner", "aot", "batching", "maps", "outputs", "tables")),
+    ("scenario", ("", "scenario", "scenario_random", "obstacles", "plotting", "plan_once", "fuzz")),
+    ("stack", ("stack",)),
+    ("sim/robot/ros2/perception", ("sim", "robot", "ros2", "perception", "rollout")),
+    ("evaluation", ("evaluation", "sweep")),
+    ("commands", ("cli", "argtypes")),
+)
+
+
+def layer_of(module: str, package: str = "legibot_jax") -> int | None:
+    """Index in :data:`LAYERS` of a module (dotted name), or None if no layer claims it."""
+    rel = module[len(package) + 1:] if module.startswith(package + ".") else ("" if module == package else None)
+    if rel is None:
+        return None
+    if rel.split(".")[-1] == "commands":
+        return len(LAYERS) - 1
+    best, best_len = None, -1
+    for i, (_, members) in enumerate(LAYERS):
+        for m in members:
+            if (rel == m or (m and rel.startswith(m + "."))) and len(m) > best_len:
+                best, best_len = i, len(m)
+    return best
+
+
+def layer_violations(es, package: str = "legibot_jax") -> list[str]:
+    """Edges that import upwards, and modules that no layer claims, as printable lines."""
+    out = []
+    mods = sorted({a for a, _, _ in es} | {b for _, b, _ in es})
+    for m in mods:
+        if layer_of(m, package) is None:
+            out.append(f"{m}: in no layer")
+    for a, b, local in es:
+        la, lb = layer_of(a, package), layer_of(b, package)
+        if la is not None and lb is not None and lb > la:
+            out.append(f"{a} ({LAYERS[la][0]}) -> {b} ({LAYERS[lb][0]})" + ("  (local)" if local else ""))
+    return out
 
 
 def module_name(path: Path, root: Path) -> str:
@@ -106,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--package", default=str(Path(__file__).resolve().parents[1] / "legibot_jax"))
     ap.add_argument("--edges", action="store_true", help="print every edge")
     ap.add_argument("--local", action="store_true", help="print only the function-local edges")
+    ap.add_argument("--strict", action="store_true", help="exit status 1 on a layer violation too")
     args = ap.parse_args(argv)
     root = Path(args.package)
     es = edges(root)
@@ -123,7 +183,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(es)} internal import edges ({n_local} function-local), {len(found)} cycle(s)")
     for comp in found:
         print("cycle: " + " <-> ".join(comp))
-    return 1 if found else 0
+    bad = layer_violations(es, root.name)
+    print(f"{len(bad)} layer violation(s) of " + " ← ".join(name for name, _ in LAYERS))
+    for line in bad:
+        print("layer: " + line)
+    return 1 if found or (bad and args.strict) else 0
 
 
 if __name__ == "__main__":

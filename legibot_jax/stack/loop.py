@@ -15,6 +15,7 @@ from typing import Callable
 
 import numpy as np
 
+from legibot_jax.errors import InputError
 from legibot_jax.planner import LegibilityPlanner
 from legibot_jax.robot.sim_base import SimulatedBase
 from legibot_jax.robot.controller import TrajectoryController
@@ -270,8 +271,6 @@ def run_closed_loop(scenario: Scenario, drive, *, planner: str = "legible", weig
         RunResult.
     """
     if planner not in ("legible", "baseline"):
-        from legibot_jax.errors import InputError
-
         raise InputError("planner", '"legible" or "baseline"', planner)
     weights = scenario.weights if weights is None else weights
     bus = bus or Bus()
