@@ -16,11 +16,14 @@ from rosbags.highlevel import AnyReader
 from legibot_jax.errors import InputError
 from legibot_jax.robot import commands
 from legibot_jax.robot.pepper_sim import PepperSim
+from legibot_jax.ros2 import commands as ros2_commands
 
 
 def parse(argv):
     parser = argparse.ArgumentParser(prog="legibot")
-    commands.register(parser.add_subparsers(dest="command", required=True))
+    sub = parser.add_subparsers(dest="command", required=True)
+    commands.register(sub)
+    ros2_commands.register(sub)  # replay
     return parser.parse_args(argv)
 
 

@@ -27,10 +27,17 @@ protocol on top of ``ALMotion``:
   when no fresh command came within ``watchdog_timeout`` (0.3 s), or when a channel registered with
   :meth:`require_fresh` (planner, perception) goes stale. Leaving the ``with``
   block, on an exception or KeyboardInterrupt too, stops the robot.
-* **Reconnect** with exponential backoff after the link drops. After a
-  reconnect the robot is stopped and *held*: commands are refused until
+* **Reconnect** with exponential backoff after the link drops, on a thread of its own (not the
+  watchdog's). A drop is what qi reports: the session's ``disconnected`` signal, ``ALMotion``
+  unregistered, or a call whose future is still running after ``call_timeout``, never the text of an
+  error. After a reconnect the robot is stopped and *held*: commands are refused until
   :meth:`resume` (or, with ``resume_after_reconnect=True``, until the caller has
   read fresh odometry). The command in flight before the drop is never replayed.
+
+The parts: :class:`PepperLink` (the connection: session, services, loss detection, the reconnect
+thread), :class:`Watchdog` (its thread and the deadlines) and :class:`PepperDrive` (command shaping and
+the refusals that keep the robot safe). Where the drive stands is one :class:`LinkState`, changed only
+through :func:`link_transition`, whose whole table is :data:`TRANSITIONS`.
 
 Frames (REP-103/105): Pepper's FRAME_WORLD is the ``odom`` frame. :meth:`anchor`
 fixes a ``map → odom`` transform so that :meth:`odom` reports poses in the map
@@ -246,11 +253,480 @@ class _Secret:
 
 
 class _LinkDown(Exception):
-    """Internal: a qi call failed because the session is disconnected."""
+    """Internal: a qi call could not be made or answered because the link is gone."""
 
+
+# ---- the link's state machine -------------------------------------------------------------------------
+
+class LinkState(enum.Enum):
+    """Where a :class:`PepperDrive` stands with its robot (see :data:`TRANSITIONS`, :func:`link_transition`).
+
+    It replaces six flags of earlier versions (link up, closed, connected once, down since, held,
+    stopped): each combination that could occur is one state here.
+    """
+
+    DISCONNECTED = "disconnected"  # made, never connected (or the first connect failed): nothing can be sent
+    CONNECTING = "connecting"  # connect() is opening the session and waking the robot up
+    STOPPED = "stopped"  # link up, the last thing sent was a stop: the next command moves the robot
+    MOVING = "moving"  # link up, a motion command is in effect: the watchdog is armed
+    HELD = "held"  # link up again after a reconnect, robot stopped: commands refused until resume()
+    DOWN = "down"  # link lost: commands dropped, the reconnect thread retries with backoff
+    CLOSED = "closed"  # close() was called (terminal)
+
+
+class LinkEvent(enum.Enum):
+    """What happens to a :class:`PepperDrive`; :func:`link_transition` maps (state, event) to the next state."""
+
+    CONNECT = "connect"  # connect() starts
+    CONNECTED = "connected"  # the session is open and the robot awake and stopped
+    CONNECT_FAILED = "connect-failed"  # connect() raised
+    SENT = "sent"  # a motion command went out
+    STOPPED = "stopped"  # a stop went out (watchdog, stale input, stop(), leaving the with block)
+    LOST = "lost"  # qi said the link is gone: the session's disconnected signal, ALMotion unregistered,
+    #                or a call's future did not finish within call_timeout
+    RECONNECTED = "reconnected"  # the reconnect thread opened a new session (the robot is stopped by the setup)
+    RESUMED = "resumed"  # resume(), or fresh odometry with resume_after_reconnect
+    CLOSE = "close"  # close()
+
+
+_S, _E = LinkState, LinkEvent
+
+#: Every transition of the link, in one table: ``(state, event) → next state``. Every pair not listed
+#: leaves the state as it is (a stop while down or held, a second LOST, anything after CLOSED).
+TRANSITIONS: dict[tuple[LinkState, LinkEvent], LinkState] = {
+    (_S.DISCONNECTED, _E.CONNECT): _S.CONNECTING,
+    (_S.CONNECTING, _E.CONNECTED): _S.STOPPED,
+    (_S.CONNECTING, _E.CONNECT_FAILED): _S.DISCONNECTED,
+    (_S.STOPPED, _E.SENT): _S.MOVING,
+    (_S.MOVING, _E.STOPPED): _S.STOPPED,
+    (_S.STOPPED, _E.LOST): _S.DOWN,
+    (_S.MOVING, _E.LOST): _S.DOWN,
+    (_S.HELD, _E.LOST): _S.DOWN,
+    (_S.DOWN, _E.RECONNECTED): _S.HELD,  # never straight back to MOVING: the command in flight is not replayed
+    (_S.HELD, _E.RESUMED): _S.STOPPED,
+    **{(s, _E.CLOSE): _S.CLOSED for s in LinkState if s is not _S.CLOSED},
+}
+
+#: States in which the link is up (qi calls can be made).
+LINK_UP = frozenset({_S.STOPPED, _S.MOVING, _S.HELD})
+
+
+def link_transition(state: LinkState, event: LinkEvent) -> LinkState:
+    """The next state of the link after ``event`` (pure: the whole state machine is :data:`TRANSITIONS`).
+
+    ::
+
+        DISCONNECTED ─connect→ CONNECTING ─connected→ STOPPED ⇄ MOVING   (sent / stopped)
+              ↑                     │                    │         │
+              └──connect-failed─────┘                   lost      lost
+                                                         ↓         ↓
+                       STOPPED ←resumed─ HELD ←reconnected─ DOWN ←lost─ HELD
+        any ─close→ CLOSED
+
+    Args:
+        state: The current state.
+        event: What happened.
+
+    Returns:
+        The next state (``state`` itself for a pair the table does not list).
+    """
+    return TRANSITIONS.get((state, event), state)
+
+
+# ---- the connection -----------------------------------------------------------------------------------
+
+class PepperLink:
+    """The connection: a qi session to NAOqi, its service handles, link-loss detection and reconnection.
+
+    The link is lost when qi says so, never by reading error text: the session's ``disconnected``
+    signal, its ``serviceUnregistered`` signal for ``ALMotion``, or a call whose future is still
+    running after ``call_timeout`` (:class:`qi.FutureState`). A call that finished with an error while
+    the session is connected and ALMotion registered is the robot's refusal (a ``RuntimeError``).
+
+    Reconnection runs on its own thread (``pepper-reconnect``), not on the watchdog's: it waits until
+    the link is lost, then opens a new session with exponential backoff and hands it over with
+    ``on_reconnected(session, motion, life)``.
+
+    Args:
+        url: The normalised robot URL.
+        user: NAOqi user (``tcps://``).
+        secret: The password, or None.
+        connect_timeout: Seconds for one connection attempt.
+        call_timeout: Seconds for one call before the link counts as lost.
+        disable_autonomous_life: Disable ``ALAutonomousLife`` in :meth:`setup_robot`.
+        backoff: ``(first, max)`` delays between reconnection attempts, s.
+        on_lost: ``on_lost(reason)``, called once per lost session, from any thread (a qi thread for a
+            signal): it must not block on I/O.
+        on_reconnected: ``on_reconnected(session, motion, life)``, called on the reconnect thread.
+    """
+
+    def __init__(self, url: str, user: str, secret: "_Secret | None", *, connect_timeout: float, call_timeout: float,
+                 disable_autonomous_life: bool, backoff: tuple[float, float],
+                 on_lost: Callable[[str], None], on_reconnected: Callable[..., None]):
+        self.url = url
+        self._user = user
+        self._secret = secret
+        self.connect_timeout = connect_timeout
+        self.call_timeout = call_timeout
+        self.disable_autonomous_life = disable_autonomous_life
+        self.backoff = backoff
+        self._on_lost = on_lost
+        self._on_reconnected = on_reconnected
+        self.session = None
+        self.motion = None
+        self.life = None
+        self._session_lost = False  # qi reported the current session lost (reset by adopt)
+        self._lost_lock = threading.Lock()
+        self._wake = threading.Event()  # set when the link is lost (or on close): the reconnect thread runs
+        self._closing = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def redact(self, text: object) -> str:
+        """``text`` with the password replaced by ``***``."""
+        text = str(text)
+        if self._secret is not None and self._secret.value:
+            text = text.replace(self._secret.value, _REDACTED)
+        return text
+
+    # -- sessions
+    def open(self):
+        """Open a session and fetch the services; returns ``(session, motion, life)``.
+
+        Raises:
+            PepperConnectionError: The robot cannot be reached; the message names the URL and the cause.
+            ModuleNotFoundError: The ``qi`` package is not installed.
+        """
+        try:
+            import qi
+        except ImportError:
+            raise ModuleNotFoundError(
+                "PepperDrive needs the 'qi' package (NAOqi's Python SDK): pip install 'legibot_jax[pepper]'"
+            ) from None
+        session = qi.Session()
+        if self._secret is not None:
+            session.setClientAuthenticatorFactory(_AuthenticatorFactory(self._user, self._secret))
+        ms = int(self.connect_timeout * 1000)
+        try:
+            fut = session.connect(self.url, _async=True)
+            state = fut.wait(ms)
+            if state == qi.FutureState.Running:
+                fut.cancel()
+                raise PepperConnectionError(self.url, f"no answer within {self.connect_timeout:g} s "
+                                                      "(is the robot on and on this network?)")
+            if state != qi.FutureState.FinishedWithValue:
+                reason = self.redact(fut.error() if fut.hasError() else state)
+                hint = ""  # the hints only word the message; the failure itself is the future's state
+                if "refused" in reason.lower():
+                    hint = " (is NAOqi running there? Pepper listens on 9559 for tcp://, 9503 for tcps://)"
+                elif "not found" in reason.lower():
+                    hint = " (check the robot's IP address or host name)"
+                raise PepperConnectionError(self.url, f"cannot connect: {reason}{hint}")
+            fut = session.service("ALMotion", _async=True)
+            if fut.wait(ms) != qi.FutureState.FinishedWithValue:
+                reason = self.redact(fut.error()) if fut.hasError() else "no answer"
+                raise PepperConnectionError(self.url, f"connected, but no ALMotion service: {reason}")
+            motion = fut.value()
+            fut = session.service("ALAutonomousLife", _async=True)
+            life = fut.value() if fut.wait(ms) == qi.FutureState.FinishedWithValue else None
+        except BaseException:
+            try:
+                session.close()
+            except RuntimeError:
+                pass
+            raise
+        session.disconnected.connect(lambda reason=None, s=session: self._lost(s, f"disconnected ({self.redact(reason)})"))
+        session.serviceUnregistered.connect(
+            lambda sid=None, name=None, s=session: name == "ALMotion" and self._lost(s, "ALMotion unregistered"))
+        return session, motion, life
+
+    def setup_robot(self, motion, life) -> None:
+        """Disable autonomous life (optional), wake up, keep collision protection on, stop.
+
+        Raises:
+            PepperConnectionError: A setup call failed.
+        """
+        def call(proxy, method, *args):
+            return _wait(proxy, method, args, max(self.call_timeout, 30.0))
+
+        try:
+            if self.disable_autonomous_life:
+                if life is None:
+                    raise PepperConnectionError(self.url, "ALAutonomousLife is not available to disable")
+                if call(life, "getState") != "disabled":
+                    call(life, "setState", "disabled")
+                    log.info("%s: autonomous life disabled", self.url)
+            if not call(motion, "robotIsWakeUp"):
+                call(motion, "wakeUp")
+                log.info("%s: robot woken up", self.url)
+            try:
+                call(motion, "setExternalCollisionProtectionEnabled", "Move", True)
+            except RuntimeError as e:
+                log.warning("%s: could not enable move collision protection: %s", self.url, self.redact(e))
+            call(motion, "move", 0.0, 0.0, 0.0)
+            call(motion, "stopMove")
+        except RuntimeError as e:
+            raise PepperConnectionError(self.url, f"robot setup failed: {self.redact(e)}") from None
+
+    def adopt(self, session, motion, life):
+        """Make ``session`` the current one; returns the previous session (to be closed by the caller)."""
+        with self._lost_lock:
+            old, self.session, self.motion, self.life = self.session, session, motion, life
+            self._session_lost = False
+        return old
+
+    def _lost(self, session, reason: str) -> None:
+        """qi reported ``session`` lost (a signal, or a call's future state): tell the drive once, wake the reconnect."""
+        with self._lost_lock:
+            if session is not self.session or self._session_lost or self._closing.is_set():
+                return  # a replaced or closed session is no news, and a lost one is reported once
+            self._session_lost = True
+        self._on_lost(reason)
+        self._wake.set()
+
+    def is_lost(self, session=None) -> bool:
+        """Whether ``session`` (default: the current one) is lost: replaced, reported lost by qi, or not connected."""
+        session = self.session if session is None else session
+        if session is None or session is not self.session or self._session_lost:
+            return True
+        try:
+            return not session.isConnected()
+        except RuntimeError:
+            return True
+
+    # -- calls
+    def call(self, method: str, *args):
+        """``ALMotion.method(*args)``, answered within ``call_timeout``.
+
+        Raises:
+            _LinkDown: The link is lost (reported to ``on_lost``).
+            RuntimeError: The robot refused the call (the link is up).
+        """
+        session, proxy = self.session, self.motion
+        self._check_usable(session, proxy, method)
+        import qi
+
+        fut = getattr(proxy, method)(*args, _async=True)
+        state = fut.wait(int(self.call_timeout * 1000))
+        if state == qi.FutureState.FinishedWithValue:
+            return fut.value()
+        if state == qi.FutureState.Running:
+            fut.cancel()
+            self._lost(session, f"{method} got no answer within {self.call_timeout:g} s")
+            raise _LinkDown(method)
+        self.check_failure(session, method, fut)
+        raise RuntimeError(f"Pepper at {self.url}: ALMotion.{method} failed: {self.redact(fut.error())}")
+
+    def post(self, method: str, *args):
+        """Start ``ALMotion.method(*args)`` without waiting (NAOqi's ``post``); returns its qi future.
+
+        Raises:
+            _LinkDown: The link is lost.
+        """
+        session, proxy = self.session, self.motion
+        self._check_usable(session, proxy, method)
+        try:
+            return getattr(proxy, method)(*args, _async=True)
+        except RuntimeError as e:  # the proxy could not even send: the session is gone
+            self._lost(session, f"{method} could not be sent: {self.redact(e)}")
+            raise _LinkDown(method) from None
+
+    def _check_usable(self, session, proxy, method: str) -> None:
+        """Raise :class:`_LinkDown` (reporting the loss) unless ``session`` is the current, connected one."""
+        if proxy is None:
+            raise _LinkDown(method)
+        if self.is_lost(session):
+            self._lost(session, f"{method}: the session is not connected")
+            raise _LinkDown(method)
+
+    def check_failure(self, session, method: str, fut) -> None:
+        """A call on ``session`` finished with an error: raise :class:`_LinkDown` if the link is why.
+
+        The session's own state decides (its signals and ``isConnected()``), not the error's text. qi
+        may fail a pending call a moment before it emits ``disconnected``, so a failure on a session
+        that still looks connected waits up to 0.1 s for the signal before it counts as the robot's.
+        """
+        t_end = time.monotonic() + min(0.1, self.call_timeout)
+        while True:
+            if session is not self.session or self.is_lost(session):
+                self._lost(session, f"{method} failed: {self.redact(fut.error())}")
+                raise _LinkDown(method)
+            if time.monotonic() >= t_end:
+                return
+            time.sleep(0.005)
+
+    # -- reconnection
+    def start_reconnector(self) -> None:
+        """Start the reconnect thread (once)."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._reconnect_forever, name="pepper-reconnect", daemon=True)
+            self._thread.start()
+
+    def _reconnect_forever(self) -> None:
+        while True:
+            self._wake.wait()
+            if self._closing.is_set():
+                return
+            self._wake.clear()
+            self._reconnect_once()
+
+    def _reconnect_once(self) -> None:
+        """Reconnect with backoff: the first attempt after ``backoff[0]``, then doubling up to ``backoff[1]``."""
+        delay, attempt = self.backoff[0], 0
+        while not self._closing.wait(delay if attempt == 0 else 0.0):
+            attempt += 1
+            try:
+                session, motion, life = self.open()
+                self.setup_robot(motion, life)  # ends with move(0, 0, 0) + stopMove()
+            except PepperConnectionError as e:
+                delay = min(2.0 * delay, self.backoff[1])
+                log.info("reconnect attempt %d to %s failed: %s; next in %.1f s", attempt, self.url,
+                         str(e).split(": ", 1)[-1], delay)
+                if self._closing.wait(delay):
+                    return
+                continue
+            if self._closing.is_set():
+                _close_quietly(session)
+                return
+            self._on_reconnected(session, motion, life, attempt)
+            return
+
+    def close(self) -> None:
+        """Stop the reconnect thread and close the session (the drive has stopped the robot first)."""
+        self._closing.set()
+        self._wake.set()
+        session = self.adopt(None, None, None)
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=self.connect_timeout + 1.0)
+        _close_quietly(session)
+
+
+def _wait(proxy, method: str, args: tuple, timeout: float):
+    """``proxy.method(*args)`` within ``timeout`` s; a failure or a timeout is a RuntimeError (set-up calls)."""
+    import qi
+
+    fut = getattr(proxy, method)(*args, _async=True)
+    state = fut.wait(int(timeout * 1000))
+    if state == qi.FutureState.FinishedWithValue:
+        return fut.value()
+    if state == qi.FutureState.Running:
+        fut.cancel()
+        raise RuntimeError(f"{method}: no answer within {timeout:g} s")
+    raise RuntimeError(f"{method}: {fut.error() if fut.hasError() else state}")
+
+
+def _close_quietly(session) -> None:
+    if session is not None:
+        try:
+            session.close()
+        except RuntimeError:
+            pass
+
+
+# ---- the watchdog -------------------------------------------------------------------------------------
+
+class Watchdog:
+    """Deadlines on the commands and on registered inputs, checked by a background thread.
+
+    The thread (``pepper-watchdog``) calls ``on_tick()`` every ``period`` seconds until :meth:`stop`;
+    the drive's tick asks :meth:`expired` whether to stop the robot and refreshes the moveTo. All
+    methods take ``now`` on the drive's clock and are called with the drive's lock held.
+
+    Args:
+        timeout: Stop when no command was :meth:`feed`-ed for this long, s.
+        on_tick: Called on the watchdog thread every ``period``.
+        period: s (default ``min(0.02, timeout / 5)``).
+    """
+
+    def __init__(self, timeout: float, on_tick: Callable[[], None], period: float | None = None):
+        self.timeout = float(timeout)
+        self.period = min(0.02, self.timeout / 5.0) if period is None else float(period)
+        self._on_tick = on_tick
+        self.last_command: float | None = None
+        self._channels: dict[str, list[float]] = {}  # name -> [max_age, last time fed]
+        self._stale_logged: set[str] = set()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def feed(self, now: float) -> None:
+        """A command arrived at ``now``."""
+        self.last_command = now
+
+    def require(self, name: str, max_age: float, now: float) -> None:
+        """Watch input ``name`` from ``now`` on: stale when not :meth:`mark`-ed within ``max_age`` s."""
+        self._channels[name] = [float(max_age), now]
+
+    def mark(self, name: str, now: float) -> None:
+        """Input ``name`` is fresh at ``now`` (ignored unless :meth:`require`-d)."""
+        if name in self._channels:
+            self._channels[name][1] = now
+            self._stale_logged.discard(name)
+
+    def stale(self, now: float) -> list[str]:
+        """The watched inputs older than their ``max_age`` at ``now``."""
+        return [n for n, (age, last) in self._channels.items() if now - last > age]
+
+    def newly_stale(self, now: float) -> list[str]:
+        """:meth:`stale` inputs not reported by this method since they were last fresh (log each once)."""
+        new = [n for n in self.stale(now) if n not in self._stale_logged]
+        self._stale_logged.update(new)
+        return new
+
+    def expired(self, now: float) -> str | None:
+        """Why the robot must stop at ``now`` (no command for ``timeout``, or a stale input), or None."""
+        if self.last_command is None:
+            return None
+        silent = now - self.last_command
+        stale = self.stale(now)
+        if stale:
+            return f"stale input: {', '.join(stale)}"
+        if silent > self.timeout:
+            return f"no command for {silent:.2f} s (limit {self.timeout:g} s)"
+        return None
+
+    def start(self) -> None:
+        """Start the thread (once)."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="pepper-watchdog", daemon=True)
+            self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period):
+            self._on_tick()
+
+    def stop(self, join_timeout: float = 2.0) -> None:
+        """Stop the thread (from any thread but its own, it is joined)."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=join_timeout)
+
+
+# ---- the drive ----------------------------------------------------------------------------------------
 
 class PepperDrive:
     """A :class:`~legibot_jax.robot.drive.Drive` for Pepper's base over NAOqi.
+
+    Three parts: the connection (:class:`PepperLink`: session, services, link loss from qi's
+    signals and future states, the reconnect thread), the :class:`Watchdog` (its thread and
+    deadlines), and the drive itself (this class: command shaping, the refusals that keep the
+    robot safe, odometry). Where the drive stands is one :class:`LinkState` (:attr:`state`),
+    changed only by :func:`link_transition` over the :data:`TRANSITIONS` table:
+
+    ============  ==============================================================  =========================
+    state         meaning                                                         left by
+    ============  ==============================================================  =========================
+    DISCONNECTED  made, not connected; every call raises ``PepperConnectionError``  connect → CONNECTING
+    CONNECTING    connect() opens the session, wakes the robot up                 connected → STOPPED,
+                                                                                  connect-failed → DISCONNECTED
+    STOPPED       link up, the last thing sent was a stop                         sent → MOVING, lost → DOWN
+    MOVING        link up, a command is in effect; the watchdog is armed          stopped → STOPPED, lost → DOWN
+    DOWN          link lost: commands are dropped, odometry is the last one       reconnected → HELD
+                  read; after ``reconnect_timeout`` both raise
+    HELD          reconnected, robot stopped; commands become stops until         resumed → STOPPED, lost → DOWN
+                  resume() (or fresh odometry with ``resume_after_reconnect``)
+    CLOSED        close() was called (from any state)                             —
+    ============  ==============================================================  =========================
+
+    In ``MOVE_TO`` mode the command channel has its own small machine, :class:`MoveToState`.
 
     Construction validates the arguments only; :meth:`connect` (or entering the
     ``with`` block) connects, wakes the robot up and starts the watchdog.
@@ -296,7 +772,7 @@ class PepperDrive:
                  backoff: tuple[float, float] = (0.1, 2.0), resume_after_reconnect: bool = False,
                  clock: Callable[[], float] = time.monotonic):
         self.url = parse_robot_url(url)
-        self._scheme = self.url.split("://", 1)[0]
+        scheme = self.url.split("://", 1)[0]
         try:
             self.command_mode = CommandMode(command_mode)
         except ValueError:
@@ -319,12 +795,7 @@ class PepperDrive:
         self.move_to_lead = float(move_to_lead)
         self.brake_accel = float(brake_accel)
         self.brake_alpha = float(brake_alpha)
-        self.watchdog_timeout = float(watchdog_timeout)
-        self.disable_autonomous_life = bool(disable_autonomous_life)
-        self.connect_timeout = float(connect_timeout)
-        self.call_timeout = float(call_timeout)
         self.reconnect_timeout = float(reconnect_timeout)
-        self.backoff = (float(backoff[0]), float(backoff[1]))
         self.resume_after_reconnect = bool(resume_after_reconnect)
         self.clock = clock
 
@@ -332,9 +803,9 @@ class PepperDrive:
         user = user if user is not None else os.environ.get(ENV_USER)
         self._secret = _Secret(password) if password else None
         self._user = user or "nao"
-        if self._scheme == "tcps" and self._secret is None:
+        if scheme == "tcps" and self._secret is None:
             raise InputError(ENV_PASSWORD, f"a NAOqi password for {self.url} (argument or environment variable)")
-        if self._scheme == "tcp" and self._secret is not None:
+        if scheme == "tcp" and self._secret is not None:
             log.warning("credentials ignored for %s: plain tcp:// would send them in clear; use tcps://", self.url)
             self._secret = None
 
@@ -348,22 +819,17 @@ class PepperDrive:
             cfg += [["MaxAccXY", self.limits.max_accel], ["MaxAccTheta", self.limits.max_alpha]]
         self._move_config = cfg
 
-        self._lock = threading.RLock()  # serialises qi calls and guards the state below
-        self._session = None
-        self._motion = None
-        self._life = None
-        self._link_up = threading.Event()
-        self._closed = threading.Event()
-        self._connected_once = False
-        self._down_since: float | None = None
-        self._thread: threading.Thread | None = None
+        self._lock = threading.RLock()  # serialises qi calls and guards the drive's state below
+        self._state_lock = threading.Lock()  # guards _state only; never held across I/O (qi threads take it)
+        self._state = LinkState.DISCONNECTED
+        self._down_since: float | None = None  # when the link was lost, on ``clock``
+        self.link = PepperLink(self.url, self._user, self._secret, connect_timeout=float(connect_timeout),
+                               call_timeout=float(call_timeout), disable_autonomous_life=bool(disable_autonomous_life),
+                               backoff=(float(backoff[0]), float(backoff[1])),
+                               on_lost=self._on_lost, on_reconnected=self._on_reconnected)
+        self.watchdog = Watchdog(watchdog_timeout, self._on_watchdog_tick)
         self._prev = (0.0, 0.0, 0.0)
         self._t_prev: float | None = None
-        self._last_cmd_time: float | None = None
-        self._stopped = True  # the last thing sent was a stop
-        self._held: str | None = None  # reason the robot is held stopped ("reconnect"), or None
-        self._fresh: dict[str, list[float]] = {}  # name -> [max_age, last time fed]
-        self._stale_logged: set[str] = set()
         self._map_from_odom = (0.0, 0.0, 0.0)
         self._last_odom: Odom | None = None
         self._move_to_state = MoveToState.IDLE
@@ -378,112 +844,40 @@ class PepperDrive:
         self.self_stops = 0
 
     # ------------------------------------------------------------------------------------------------
+    # the state machine
+    @property
+    def state(self) -> LinkState:
+        """The drive's :class:`LinkState`."""
+        return self._state
+
+    def _apply(self, event: LinkEvent) -> LinkState:
+        """Move the state by ``event`` (:func:`link_transition`); returns the new state."""
+        with self._state_lock:
+            self._state = link_transition(self._state, event)
+            return self._state
+
+    @property
+    def connected(self) -> bool:
+        """Whether the link to NAOqi is up."""
+        return self._state in LINK_UP
+
+    @property
+    def held(self) -> bool:
+        """Whether the robot is held stopped (after a reconnect) until :meth:`resume`."""
+        return self._state is LinkState.HELD
+
+    # settings that live in the parts, readable (and settable) here as before
+    watchdog_timeout = property(lambda self: self.watchdog.timeout,
+                                lambda self, v: setattr(self.watchdog, "timeout", float(v)))
+    connect_timeout = property(lambda self: self.link.connect_timeout)
+    call_timeout = property(lambda self: self.link.call_timeout)
+    backoff = property(lambda self: self.link.backoff)
+    disable_autonomous_life = property(lambda self: self.link.disable_autonomous_life)
+
+    # ------------------------------------------------------------------------------------------------
     # connection
     def __repr__(self) -> str:
         return f"PepperDrive({self.url!r}, user={self._user!r}, password={'***' if self._secret else None})"
-
-    def _redact(self, text: object) -> str:
-        text = str(text)
-        if self._secret is not None and self._secret.value:
-            text = text.replace(self._secret.value, _REDACTED)
-        return text
-
-    def _open(self):
-        """Open a session and fetch the services; returns (session, motion, life) or raises PepperConnectionError."""
-        try:
-            import qi
-        except ImportError:
-            raise ModuleNotFoundError(
-                "PepperDrive needs the 'qi' package (NAOqi's Python SDK): pip install 'legibot_jax[pepper]'"
-            ) from None
-        session = qi.Session()
-        if self._secret is not None:
-            session.setClientAuthenticatorFactory(_AuthenticatorFactory(self._user, self._secret))
-        ms = int(self.connect_timeout * 1000)
-        try:
-            fut = session.connect(self.url, _async=True)
-            try:
-                fut.value(ms)
-            except RuntimeError as e:
-                if not fut.isFinished():
-                    fut.cancel()
-                    raise PepperConnectionError(self.url, f"no answer within {self.connect_timeout:g} s "
-                                                          "(is the robot on and on this network?)") from None
-                reason = self._redact(e)
-                hint = ""
-                if "refused" in reason.lower():
-                    hint = " (is NAOqi running there? Pepper listens on 9559 for tcp://, 9503 for tcps://)"
-                elif "not found" in reason.lower():
-                    hint = " (check the robot's IP address or host name)"
-                raise PepperConnectionError(self.url, f"cannot connect: {reason}{hint}") from None
-            try:
-                motion = session.service("ALMotion", _async=True).value(ms)
-            except RuntimeError as e:
-                raise PepperConnectionError(self.url, f"connected, but no ALMotion service: {self._redact(e)}") from None
-            try:
-                life = session.service("ALAutonomousLife", _async=True).value(ms)
-            except RuntimeError:
-                life = None
-        except BaseException:
-            try:
-                session.close()
-            except RuntimeError:
-                pass
-            raise
-        session.disconnected.connect(lambda reason=None, s=session: self._on_disconnected(s, reason))
-        return session, motion, life
-
-    def _call(self, proxy, method: str, *args):
-        """Call ``proxy.method(*args)`` with :attr:`call_timeout`; raise _LinkDown if the link is gone."""
-        if proxy is None:
-            raise _LinkDown(method)
-        try:
-            return getattr(proxy, method)(*args, _async=True).value(int(self.call_timeout * 1000))
-        except RuntimeError as e:
-            session = self._session
-            connected = False
-            try:
-                connected = session is not None and session.isConnected()
-            except RuntimeError:
-                pass
-            if not connected or "Future timeout" in str(e) or "not connected" in str(e).lower():
-                self._mark_down(f"{method} failed: {self._redact(e)}")
-                raise _LinkDown(method) from None
-            raise RuntimeError(f"Pepper at {self.url}: ALMotion.{method} failed: {self._redact(e)}") from None
-
-    def _post(self, proxy, method: str, *args):
-        """Start ``proxy.method(*args)`` without waiting (NAOqi's ``post``); returns its qi future."""
-        if proxy is None:
-            raise _LinkDown(method)
-        try:
-            return getattr(proxy, method)(*args, _async=True)
-        except RuntimeError as e:
-            self._mark_down(f"{method} failed: {self._redact(e)}")
-            raise _LinkDown(method) from None
-
-    def _setup_robot(self, motion, life) -> None:
-        """Disable autonomous life (optional), wake up, keep collision protection on, stop."""
-        def call(proxy, method, *args):
-            return getattr(proxy, method)(*args, _async=True).value(int(max(self.call_timeout, 30.0) * 1000))
-
-        try:
-            if self.disable_autonomous_life:
-                if life is None:
-                    raise PepperConnectionError(self.url, "ALAutonomousLife is not available to disable")
-                if call(life, "getState") != "disabled":
-                    call(life, "setState", "disabled")
-                    log.info("%s: autonomous life disabled", self.url)
-            if not call(motion, "robotIsWakeUp"):
-                call(motion, "wakeUp")
-                log.info("%s: robot woken up", self.url)
-            try:
-                call(motion, "setExternalCollisionProtectionEnabled", "Move", True)
-            except RuntimeError as e:
-                log.warning("%s: could not enable move collision protection: %s", self.url, self._redact(e))
-            call(motion, "move", 0.0, 0.0, 0.0)
-            call(motion, "stopMove")
-        except RuntimeError as e:
-            raise PepperConnectionError(self.url, f"robot setup failed: {self._redact(e)}") from None
 
     def probe(self) -> None:
         """Check that NAOqi answers at :attr:`url` with an ``ALMotion`` service, without touching the robot.
@@ -496,128 +890,90 @@ class PepperDrive:
             PepperConnectionError: The robot cannot be reached; the message names the URL and the cause.
             ModuleNotFoundError: The ``qi`` package is not installed.
         """
-        session, _, _ = self._open()
-        try:
-            session.close()
-        except RuntimeError:
-            pass
+        session, _, _ = self.link.open()
+        _close_quietly(session)
 
     def connect(self) -> "PepperDrive":
-        """Connect, wake the robot up (robot stopped) and start the watchdog thread.
+        """Connect, wake the robot up (robot stopped) and start the watchdog and reconnect threads.
 
         Raises:
             PepperConnectionError: The robot cannot be reached; the message names the URL.
             ModuleNotFoundError: The ``qi`` package is not installed.
         """
-        if self._closed.is_set():
+        if self._state is LinkState.CLOSED:
             raise PepperConnectionError(self.url, "this PepperDrive was closed; make a new one")
-        if self._link_up.is_set():
+        if self._state is not LinkState.DISCONNECTED:
             return self
-        session, motion, life = self._open()
+        self._apply(LinkEvent.CONNECT)
         try:
-            self._setup_robot(motion, life)
+            session, motion, life = self.link.open()
+            try:
+                self.link.setup_robot(motion, life)
+            except BaseException:
+                _close_quietly(session)
+                raise
         except BaseException:
-            session.close()
+            self._apply(LinkEvent.CONNECT_FAILED)
             raise
         with self._lock:
-            self._session, self._motion, self._life = session, motion, life
-            self._prev, self._t_prev, self._stopped = (0.0, 0.0, 0.0), None, True
+            self.link.adopt(session, motion, life)
+            self._prev, self._t_prev = (0.0, 0.0, 0.0), None
             self._move_to_transition("stop")
-            self._last_cmd_time = self.clock()
+            self.watchdog.feed(self.clock())
             self._down_since = None
-            self._connected_once = True
-            self._link_up.set()
+            self._apply(LinkEvent.CONNECTED)
         log.info("connected to Pepper at %s", self.url)
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._supervise, name="pepper-watchdog", daemon=True)
-            self._thread.start()
+        self.watchdog.start()
+        self.link.start_reconnector()
         return self
 
-    @property
-    def connected(self) -> bool:
-        """Whether the link to NAOqi is up."""
-        return self._link_up.is_set()
-
-    @property
-    def held(self) -> bool:
-        """Whether the robot is held stopped (after a reconnect) until :meth:`resume`."""
-        return self._held is not None
-
-    def _on_disconnected(self, session, reason=None) -> None:
-        # Called on a qi thread: only flip flags. Ignore sessions already replaced (or closed by us).
-        if not self._closed.is_set() and session is self._session:
-            self._mark_down(f"disconnected ({self._redact(reason)})")
-
-    def _mark_down(self, reason: str) -> None:
-        if self._link_up.is_set():
-            self._link_up.clear()
+    def _on_lost(self, reason: str) -> None:
+        # From PepperLink, on any thread (a qi thread for a signal): only the state and a stamp change here.
+        if self._apply(LinkEvent.LOST) is LinkState.DOWN and self._down_since is None:
             self._down_since = self.clock()
             log.warning("lost the link to Pepper at %s: %s; reconnecting", self.url, reason)
 
-    def _reconnect_loop(self) -> None:
-        delay = self.backoff[0]
-        attempt = 0
-        while not self._closed.is_set() and not self._link_up.is_set():
-            attempt += 1
-            try:
-                session, motion, life = self._open()
-                self._setup_robot(motion, life)  # ends with move(0, 0, 0) + stopMove()
-            except PepperConnectionError as e:
-                log.info("reconnect attempt %d to %s failed: %s; next in %.1f s", attempt, self.url,
-                         str(e).split(": ", 1)[-1], delay)
-                if self._closed.wait(delay):
-                    return
-                delay = min(2.0 * delay, self.backoff[1])
-                continue
-            old = None
-            with self._lock:
-                old = self._session
-                self._session, self._motion, self._life = session, motion, life
-                self._prev, self._t_prev, self._stopped = (0.0, 0.0, 0.0), None, True
-                self._move_to_transition("stop")  # the old session's moveTo is gone with it
-                self._held = "reconnect"
-                self._down_since = None
-                self.reconnects += 1
-                self._link_up.set()
-            try:
-                if old is not None:
-                    old.close()
-            except RuntimeError:
-                pass
-            log.warning("reconnected to Pepper at %s after %d attempt(s); robot stopped and held until %s",
-                        self.url, attempt,
-                        "fresh odometry is read (--resume-after-reconnect)" if self.resume_after_reconnect else
-                        "resume() is called (with `legibot run`, pass --resume-after-reconnect to resume "
-                        "once fresh odometry is read)")
+    def _on_reconnected(self, session, motion, life, attempt: int) -> None:
+        """On the reconnect thread: adopt the new session; the robot is stopped (setup) and held."""
+        with self._lock:
+            if self._state is not LinkState.DOWN:  # closed meanwhile
+                _close_quietly(session)
+                return
+            old = self.link.adopt(session, motion, life)
+            self._prev, self._t_prev = (0.0, 0.0, 0.0), None
+            self._move_to_transition("stop")  # the old session's moveTo is gone with it
+            self._down_since = None
+            self.reconnects += 1
+            self._apply(LinkEvent.RECONNECTED)
+        _close_quietly(old)
+        log.warning("reconnected to Pepper at %s after %d attempt(s); robot stopped and held until %s",
+                    self.url, attempt,
+                    "fresh odometry is read (--resume-after-reconnect)" if self.resume_after_reconnect else
+                    "resume() is called (with `legibot run`, pass --resume-after-reconnect to resume "
+                    "once fresh odometry is read)")
 
-    def _supervise(self) -> None:
-        """Watchdog, moveTo refresh and reconnection thread.
+    # ------------------------------------------------------------------------------------------------
+    # the watchdog's tick
+    def _on_watchdog_tick(self) -> None:
+        """On the watchdog thread: stop on an expired deadline; in MOVE_TO mode, refresh the moveTo.
 
-        In MOVE_TO mode it also re-posts the moveTo of the last command whenever none was posted
-        for ``control_dt``, as long as that command is fresh (younger than ``watchdog_timeout``):
-        a control loop that runs late (a slow replan) then does not make the robot brake, while
-        a frozen process (this thread freezes with it) or a dead link still lets it stop by itself.
+        In MOVE_TO mode it re-posts the moveTo of the last command whenever none was posted for
+        ``control_dt``, as long as that command is fresh (younger than ``watchdog_timeout``): a
+        control loop that runs late (a slow replan) then does not make the robot brake, while a
+        frozen process (this thread freezes with it) or a dead link still lets it stop by itself.
+        The watchdog never reconnects: that is the reconnect thread's job.
         """
-        period = min(0.02, self.watchdog_timeout / 5.0)
-        while not self._closed.wait(period):
-            if not self._link_up.is_set():
-                self._reconnect_loop()
-                continue
-            now = self.clock()
-            with self._lock:
-                if self._stopped or self._last_cmd_time is None:
-                    continue
-                silent = now - self._last_cmd_time
-                stale = self._stale_channels(now)
-                if silent > self.watchdog_timeout or stale:
-                    why = (f"no command for {silent:.2f} s (limit {self.watchdog_timeout:g} s)" if not stale
-                           else f"stale input: {', '.join(stale)}")
-                    log.warning("watchdog: %s; stopping Pepper at %s", why, self.url)
-                    self.watchdog_stops += 1
-                    self._stop_locked()
-                elif (self.command_mode is CommandMode.MOVE_TO and self._held is None
-                      and now - self._t_posted >= self.control_dt):
-                    self._refresh_move_to_locked()
+        now = self.clock()
+        with self._lock:
+            if self._state is not LinkState.MOVING:
+                return
+            why = self.watchdog.expired(now)
+            if why is not None:
+                log.warning("watchdog: %s; stopping Pepper at %s", why, self.url)
+                self.watchdog_stops += 1
+                self._stop_locked()
+            elif self.command_mode is CommandMode.MOVE_TO and now - self._t_posted >= self.control_dt:
+                self._refresh_move_to_locked()
 
     def _refresh_move_to_locked(self) -> None:
         """Re-post the moveTo of the last command sent (MOVE_TO mode; lock held); stop on a robot error."""
@@ -641,27 +997,23 @@ class PepperDrive:
         if isinstance(max_age, bool) or not isinstance(max_age, (int, float)) or not max_age > 0:
             raise InputError(f"require_fresh({name!r}).max_age", "a duration > 0 s", max_age)
         with self._lock:
-            self._fresh[name] = [float(max_age), self.clock()]
+            self.watchdog.require(name, max_age, self.clock())
 
     def mark_fresh(self, name: str) -> None:
         """Record that input ``name`` (registered with :meth:`require_fresh`) is fresh now."""
         with self._lock:
-            if name in self._fresh:
-                self._fresh[name][1] = self.clock()
-                self._stale_logged.discard(name)
-
-    def _stale_channels(self, now: float) -> list[str]:
-        return [n for n, (age, last) in self._fresh.items() if now - last > age]
+            self.watchdog.mark(name, self.clock())
 
     # ------------------------------------------------------------------------------------------------
     # the Drive protocol
     def _check_link(self) -> bool:
         """True if the link is up; False if down within reconnect_timeout; raises after it."""
-        if self._closed.is_set():
+        state = self._state
+        if state is LinkState.CLOSED:
             raise PepperConnectionError(self.url, "the drive is closed")
-        if not self._connected_once:
+        if state in (LinkState.DISCONNECTED, LinkState.CONNECTING):
             raise PepperConnectionError(self.url, "not connected; call connect() or use 'with PepperDrive(...)'")
-        if self._link_up.is_set():
+        if state in LINK_UP:
             return True
         down = self._down_since
         if down is not None and self.clock() - down > self.reconnect_timeout:
@@ -681,20 +1033,16 @@ class PepperDrive:
             raise InputError("cmd", "a CmdVel", type(cmd).__name__)
         now = self.clock()
         with self._lock:
-            self._last_cmd_time = now
+            self.watchdog.feed(now)
             if not self._check_link():
                 return
-            if self._held is not None:
-                if not self._stopped:
-                    self._stop_locked()
-                return
-            stale = self._stale_channels(now)
-            if stale:
-                new = [n for n in stale if n not in self._stale_logged]
+            if self._state is LinkState.HELD:
+                return  # held means stopped: nothing to send
+            if self.watchdog.stale(now):
+                new = self.watchdog.newly_stale(now)
                 if new:
                     log.warning("refusing to move Pepper: stale input %s", ", ".join(new))
-                    self._stale_logged.update(new)
-                if not self._stopped:
+                if self._state is LinkState.MOVING:
                     self._stop_locked()
                 return
             dt = self.control_dt if self._t_prev is None else min(max(now - self._t_prev, 0.0), self.control_dt)
@@ -707,21 +1055,21 @@ class PepperDrive:
             except _LinkDown:
                 return
             self._prev, self._t_prev = v, now
-            self._stopped = False
+            self._apply(LinkEvent.SENT)
             self.history.append((now,) + tuple(v))
 
     def _send_velocity(self, v: tuple[float, float, float]) -> None:
         """VELOCITY mode: ``move(vx, vy, ω[, config])``, acknowledged. Call with the lock held."""
         if self._move_config:
-            self._call(self._motion, "move", v[0], v[1], v[2], self._move_config)
+            self.link.call("move", v[0], v[1], v[2], self._move_config)
         else:
-            self._call(self._motion, "move", v[0], v[1], v[2])
+            self.link.call("move", v[0], v[1], v[2])
 
     def _send_move_to(self, v: tuple[float, float, float]) -> None:
         """MOVE_TO mode: post the self-limiting moveTo for ``v``, replacing the one in flight (lock held)."""
         self._move_to_transition("poll")
         (x, y, theta), config = self_limiting_move_to(v, self.move_to_lead, self.brake_accel, self.brake_alpha)
-        self._move_to_future = self._post(self._motion, "moveTo", x, y, theta, config)
+        self._move_to_future = self.link.post("moveTo", x, y, theta, config)
         self._t_posted = self.clock()
         self._move_to_transition("posted")
 
@@ -733,6 +1081,7 @@ class PepperDrive:
 
         Raises:
             RuntimeError: On ``"poll"``, the robot refused the last moveTo (not a link failure).
+            _LinkDown: On ``"poll"``, the last moveTo failed because the link is lost.
         """
         fut = self._move_to_future
         if event == "stop":
@@ -741,12 +1090,9 @@ class PepperDrive:
             self._move_to_state = MoveToState.RUNNING
         elif event == "poll" and self._move_to_state is MoveToState.RUNNING and fut is not None and fut.isFinished():
             if fut.hasError():
-                err = self._redact(fut.error())
                 self._move_to_future, self._move_to_state = None, MoveToState.IDLE
-                if "not connected" in err.lower() or not self._session_connected():
-                    self._mark_down(f"moveTo failed: {err}")
-                    raise _LinkDown("moveTo")
-                raise RuntimeError(f"Pepper at {self.url}: ALMotion.moveTo failed: {err}")
+                self.link.check_failure(self.link.session, "moveTo", fut)  # raises _LinkDown if the link is why
+                raise RuntimeError(f"Pepper at {self.url}: ALMotion.moveTo failed: {self.link.redact(fut.error())}")
             if fut.value() is True:  # reached its goal before a successor came: the robot stopped by itself
                 self._move_to_state = MoveToState.RAN_OUT
                 self.self_stops += 1
@@ -757,12 +1103,6 @@ class PepperDrive:
                 log.warning("Pepper at %s: a moveTo was interrupted or refused on the robot (another move command, "
                             "or the robot is not awake)", self.url)
         return self._move_to_state
-
-    def _session_connected(self) -> bool:
-        try:
-            return self._session is not None and self._session.isConnected()
-        except RuntimeError:
-            return False
 
     @property
     def move_to_state(self) -> MoveToState:
@@ -776,22 +1116,22 @@ class PepperDrive:
     def _stop_locked(self) -> bool:
         """move(0, 0, 0) + stopMove(); returns whether the robot acknowledged. Call with the lock held."""
         self._prev, self._t_prev = (0.0, 0.0, 0.0), self.clock()
-        self._stopped = True
+        self._apply(LinkEvent.STOPPED)
         try:
             self._move_to_transition("poll")  # count a moveTo that already ran out
         except (RuntimeError, _LinkDown):
             pass
         self._move_to_transition("stop")  # move(0, 0, 0) interrupts a moveTo in flight
-        if not self._link_up.is_set():
+        if self._state not in LINK_UP:
             return False
         try:
-            self._call(self._motion, "move", 0.0, 0.0, 0.0)
-            self._call(self._motion, "stopMove")
+            self.link.call("move", 0.0, 0.0, 0.0)
+            self.link.call("stopMove")
         except _LinkDown:
             log.error("could not stop Pepper at %s: the link is down", self.url)
             return False
         except RuntimeError as e:
-            log.error("could not stop Pepper at %s: %s", self.url, self._redact(e))
+            log.error("could not stop Pepper at %s: %s", self.url, self.link.redact(e))
             return False
         self.history.append((self._t_prev, 0.0, 0.0, 0.0))
         return True
@@ -808,9 +1148,9 @@ class PepperDrive:
     def resume(self) -> None:
         """Release the hold placed after a reconnect; the next :meth:`send` moves the robot."""
         with self._lock:
-            if self._held is not None:
+            if self._state is LinkState.HELD:
                 log.info("Pepper at %s: hold released", self.url)
-            self._held = None
+            self._apply(LinkEvent.RESUMED)
 
     def anchor(self, xy, yaw: float) -> None:
         """Declare that the robot is now at ``(xy, yaw)`` in the map frame (sets map → odom).
@@ -825,7 +1165,7 @@ class PepperDrive:
             if not self._check_link():
                 raise PepperConnectionError(self.url, "cannot anchor while the link is down")
             try:
-                ox, oy, oyaw = self._call(self._motion, "getRobotPosition", True)
+                ox, oy, oyaw = self.link.call("getRobotPosition", True)
             except _LinkDown:
                 raise PepperConnectionError(self.url, "cannot anchor while the link is down") from None
             dyaw = float(yaw) - oyaw
@@ -851,8 +1191,8 @@ class PepperDrive:
                     raise PepperConnectionError(self.url, "no odometry yet and the link is down")
                 return self._last_odom
             try:
-                x, y, th = self._call(self._motion, "getRobotPosition", True)
-                vx, vy, wz = self._call(self._motion, "getRobotVelocity")
+                x, y, th = self.link.call("getRobotPosition", True)
+                vx, vy, wz = self.link.call("getRobotVelocity")
             except _LinkDown:
                 if self._last_odom is None:
                     raise PepperConnectionError(self.url, "no odometry yet and the link is down") from None
@@ -863,31 +1203,24 @@ class PepperDrive:
             cy, sy = math.cos(yaw), math.sin(yaw)
             vel = np.array([cy * vx - sy * vy, sy * vx + cy * vy])
             self._last_odom = Odom(stamp, xy, yaw, vel, float(wz))
-            if self._held == "reconnect" and self.resume_after_reconnect:
+            if self._state is LinkState.HELD and self.resume_after_reconnect:
                 log.info("Pepper at %s: fresh odometry after reconnect; hold released", self.url)
-                self._held = None
+                self._apply(LinkEvent.RESUMED)
             return self._last_odom
 
     # ------------------------------------------------------------------------------------------------
     # lifetime
     def close(self) -> None:
-        """Stop the robot, stop the watchdog and close the session. Idempotent."""
-        if self._closed.is_set():
+        """Stop the robot, stop the watchdog and reconnect threads and close the session. Idempotent."""
+        if self._state is LinkState.CLOSED:
             return
         with self._lock:
-            if self._link_up.is_set():
+            if self._state in LINK_UP:
                 self._stop_locked()
-            self._closed.set()
+            self._apply(LinkEvent.CLOSE)
             self._move_to_transition("stop")
-            session, self._session, self._motion, self._life = self._session, None, None, None
-            self._link_up.clear()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=self.connect_timeout + 1.0)
-        if session is not None:
-            try:
-                session.close()
-            except RuntimeError:
-                pass
+        self.watchdog.stop(join_timeout=self.connect_timeout + 1.0)
+        self.link.close()
 
     def __enter__(self) -> "PepperDrive":
         return self.connect()
