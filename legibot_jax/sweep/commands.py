@@ -17,7 +17,7 @@ import sys
 
 import jax
 
-from legibot_jax.argtypes import add_objective_args, assignment, with_objective_args
+from legibot_jax.argtypes import add_objective_args, assignment, positive_int, with_objective_args
 from legibot_jax.batching import DEFAULT_BATCH, resolve_devices
 from legibot_jax.errors import InputError
 from legibot_jax.outputs import atomic_path, write_json
@@ -70,15 +70,13 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def _positive_int(text, field: str) -> int | None:
+    """:func:`legibot_jax.argtypes.positive_int` (the one converter) as an :class:`InputError` naming ``field``."""
     if text is None:
         return None
     try:
-        v = int(text)
-    except (TypeError, ValueError):
+        return positive_int(str(text))
+    except argparse.ArgumentTypeError:
         raise InputError(field, "a positive integer", text) from None
-    if v < 1:
-        raise InputError(field, "a positive integer", text)
-    return v
 
 
 def split_cpu(n: int) -> bool:
@@ -102,26 +100,22 @@ def _sweep_inputs(args) -> dict:
     if axes is None:
         axes = {name: parse_range(getattr(args, name) or grid, f"--{name.replace('_', '-')}", weight=name)
                 for name, grid in DEFAULT_GRIDS.items()}
-    beta = _float_arg(args.beta, "--beta")
-    if beta < 0:
-        raise InputError("--beta", "a number ≥ 0", args.beta)
+    beta = _float_arg(args.beta, "--beta")  # its range is checked once, by sweep()
     horizon = _positive_int(args.horizon, "--horizon")
-    if horizon is not None and horizon < 3:
-        raise InputError("--horizon", "an integer ≥ 3", args.horizon)
     iters = _positive_int(args.iters, "--iters")
     batch = _positive_int(args.batch_size, "--batch-size") or DEFAULT_BATCH
     devices = _positive_int(args.devices, "--devices")
     scns = [with_objective_args(load_scenario(s), args) for s in args.scenarios]
     cfg = common_config(scns)
     if horizon is not None:
-        cfg = cfg.replace(horizon=horizon)
+        try:
+            cfg = cfg.replace(horizon=horizon)  # PlannerConfig checks horizon ≥ 3
+        except InputError as e:
+            raise InputError("--horizon", e.expected, e.got) from None
     if iters is not None:
         cfg = cfg.replace(task_iters=iters, legible_iters=iters)
     for s in scns:
-        s.build_scene(cfg)  # capacity errors now, not after compiling
-        if not s.observers:
-            raise InputError("scenario", "a scenario with at least one observer (the legibility score needs O*)",
-                             s.name)
+        s.build_scene(cfg)  # capacity errors now, not after compiling (sweep() checks the observers)
     if devices is not None:
         resolve_devices(devices)
     if not args.open_loop:
@@ -190,9 +184,7 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_tune(args) -> int:
-    target = _float_arg(args.target_legibility, "--target-legibility")
-    if not 0.0 <= target <= 1.0:
-        raise InputError("--target-legibility", "a number in [0, 1]", args.target_legibility)
+    target = _float_arg(args.target_legibility, "--target-legibility")  # its range is checked once, by tune()
     if args.out:
         _check_out(args.out, "--out", (".toml",))
     if args.evidence:
