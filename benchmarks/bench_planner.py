@@ -3,7 +3,8 @@
 Run ``python benchmarks/bench_planner.py``; it prints a markdown table. ``run()`` returns the rows.
 
 * **cold first plan** — a fresh process with the persistent compilation cache off: import, load the
-  scenario, trace + compile + first plan (``LegibilityPlanner.warmup``). Also with a warm cache.
+  scenario, trace + compile + first plan (``LegibilityPlanner.warmup``). Also with a warm cache, before
+  (tracing and lowering ``plan_step`` again) and after the exported program (:mod:`legibot_jax.aot`).
 * **warm replan** — ``planner.plan(scene, weights, warm_start=prev, elapsed=0.2)`` on
   restaurant-s1-target0 (w = 20 and w = 40) and on scenes with 2, 4 and 8 goals, median and p95.
 * **batched plans/s** — ``jax.vmap`` of the planner over 256 (λ_sim, λ_fov) pairs, cold starts.
@@ -39,12 +40,15 @@ print(t1 - t0, t2 - t1)
 """
 
 
-def _cold(cache: str | None) -> tuple[float, float]:
+def _cold(cache: str | None, exported: bool = True) -> tuple[float, float]:
+    """(import + load s, first plan s) of a fresh process; with ``cache`` the persistent cache (and, if
+    ``exported``, the planner's exported programs, :mod:`legibot_jax.aot`) in that folder."""
     env = dict(os.environ, LEGIBOT_JAX_CACHE="off")
     code = COLD
     if cache:
+        off = "" if exported else "from legibot_jax import aot\naot.disable()\n"
         code = COLD.replace("import legibot_jax as lj\n", "import legibot_jax as lj\nfrom legibot_jax.cli import enable_compilation_cache\n"
-                            f"os.environ['LEGIBOT_JAX_CACHE'] = {cache!r}\nenable_compilation_cache()\n", 1)
+                            f"os.environ['LEGIBOT_JAX_CACHE'] = {cache!r}\nenable_compilation_cache()\n{off}", 1)
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     a, b = map(float, out.stdout.split())
     return a, b
@@ -220,10 +224,15 @@ def run(quick: bool = False) -> list[dict]:
         imp, first = _cold(None)
         rows.append({"benchmark": "cold first plan (no cache)", "value": first, "unit": "s",
                      "note": f"trace+compile+plan; import+load {imp:.2f} s"})
-        _cold(cache)  # fill the cache
-        imp, first = _cold(cache)
-        rows.append({"benchmark": "first plan, persistent cache warm", "value": first, "unit": "s",
-                     "note": "what a second CLI run pays"})
+        _cold(cache)  # fill the cache (both the exported program and the executable)
+        _cold(cache, exported=False)
+        second = {True: [], False: []}
+        for _ in range(3):  # alternated: before (trace + lower + cache fetch) and after (exported program)
+            for e in (False, True):
+                second[e].append(_cold(cache, exported=e)[1])
+        for e, label in ((False, "before: trace + lower + cache fetch"), (True, "after: exported program (aot)")):
+            rows.append({"benchmark": f"first plan, persistent cache warm, {label}", "value": float(np.median(second[e])),
+                         "unit": "s", "note": "what a second CLI run pays (median of 3, alternated; goal ≤ 0.5 s)"})
     scn = lj.load_scenario("restaurant-s1-target0")
     for w in (20, 40):
         cfg = scn.config.replace(horizon=w)

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from legibot_jax import aot
 from legibot_jax.errors import InputError
 from legibot_jax.optimize import baseline_weights, plan_step
 from legibot_jax.types import Plan, PlannerConfig, Scene, Weights
@@ -75,8 +76,10 @@ class LegibilityPlanner:
             if lanes is None or tuple(lanes.shape) != tuple(self._cold_lanes.shape):  # a plan from elsewhere
                 lanes, lane = jnp.broadcast_to(jnp.asarray(wp, jnp.float32), self._cold_lanes.shape), self._zero
             elapsed = self.config.dt if elapsed is None else float(elapsed)
-        return plan_step(scene, weights, wp, we, has, jnp.asarray(elapsed, jnp.float32), lanes, lane,
-                         config=self.config)
+        args = (scene, weights, wp, we, has, jnp.asarray(elapsed, jnp.float32), lanes, lane)
+        if aot.directory() is not None:  # the exported program: a later process skips tracing (legibot_jax.aot)
+            return aot.plan_step(args, self.config)
+        return plan_step(*args, config=self.config)
 
     def warmup(self, scene: Scene, weights: Weights) -> Plan:
         """Compile (or load from the persistent cache) and return one plan, blocking until done."""

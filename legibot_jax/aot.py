@@ -1,0 +1,169 @@
+r"""Ahead-of-time plan steps: :func:`~legibot_jax.optimize.plan_step` serialised with :mod:`jax.export`.
+
+With the persistent compilation cache alone, a second process still traces and lowers ``plan_step``
+(about 0.8 s of the 1.8 s it paid) before the cache can even be asked for the executable. Here the
+first process exports the traced program (StableHLO) to ``<directory>/plan_step-<key>.bin``; a later
+process deserialises it (milliseconds), and its one compile is a persistent-cache hit.
+
+The file name's key digests everything the traced program depends on:
+
+.. math:: key = \mathrm{sha256}(\text{jax and jaxlib versions, backend, the package's source, the term registry,
+          the config, every input's shape, dtype and weak type, the input tree})
+
+so an edited planner, a term registered at run time, another capacity or another JAX never loads a
+stale program. A file that does not deserialise is exported again and overwritten.
+
+The exported programs live in ``aot/`` inside JAX's persistent compilation cache folder
+(``jax_compilation_cache_dir``, set by :func:`legibot_jax.cli.enable_compilation_cache`) whenever that cache
+is on, or in the folder given to :func:`enable`; :func:`disable` turns them off whatever the cache.
+:class:`~legibot_jax.planner.LegibilityPlanner` then plans through :func:`plan_step`. Only the planner
+object uses it: ``optimize.plan_step`` itself stays differentiable and vmappable.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import jax
+
+from legibot_jax import registry
+from legibot_jax.types import Plan, PlannerConfig
+
+_DIR: Path | None = None
+#: "cache": follow ``jax_compilation_cache_dir``; "on": ``_DIR``; "off": disabled.
+_MODE = "cache"
+#: (config, input tree, input avals) → (jitted exported call, output tree); one entry per program this process uses.
+_LOADED: dict = {}
+
+
+def enable(directory: str | os.PathLike | None = None) -> None:
+    """Plan through exported programs stored in ``directory`` (created when first written); None: in ``aot/``
+    of the persistent compilation cache while that is on (the default)."""
+    global _DIR, _MODE
+    _DIR, _MODE = (None, "cache") if directory is None else (Path(directory), "on")
+    _LOADED.clear()
+
+
+def disable() -> None:
+    """Trace ``plan_step`` in every process, whatever the compilation cache."""
+    global _DIR, _MODE
+    _DIR, _MODE = None, "off"
+    _LOADED.clear()
+
+
+def directory() -> Path | None:
+    """The folder of exported programs, or None when they are off."""
+    if _MODE == "cache":
+        where = _cache_dir()
+        return Path(where) / "aot" if where else None
+    return _DIR
+
+
+def _cache_dir() -> str | None:
+    """JAX's persistent compilation cache folder, or None when the cache is off."""
+    return jax.config.jax_compilation_cache_dir
+
+
+@functools.lru_cache(maxsize=1)
+def _source_digest() -> str:
+    """sha256 of every ``.py`` file of the package (its path and bytes), computed once per process."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _registry_digest() -> str:
+    """The registered terms (name, role, function and its bytecode) and weight names: a term added at run time
+    from outside the package changes the program."""
+    h = hashlib.sha256()
+    for name, t in registry.TERMS.items():
+        code = getattr(t.fn, "__code__", None)
+        h.update(f"{name}|{t.task}|{t.weight}|{getattr(t.fn, '__module__', '')}.{getattr(t.fn, '__qualname__', '')}"
+                 .encode())
+        if code is not None:
+            h.update(code.co_code)
+            h.update(repr(code.co_consts).encode())
+    h.update("|".join(registry.weight_names()).encode())
+    return h.hexdigest()
+
+
+def program_key(config: PlannerConfig, in_tree, avals) -> str:
+    """Hex digest naming the exported program of ``plan_step`` for these inputs (see the module docstring)."""
+    import jaxlib
+
+    parts = [jax.__version__, getattr(jaxlib, "__version__", ""), jax.default_backend(), _source_digest(),
+             _registry_digest(), repr(config), str(in_tree), repr(tuple(avals))]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+
+def _plan_tree(cost_names) -> jax.tree_util.PyTreeDef:
+    """The output tree of ``plan_step``: a Plan whose ``costs`` dict has ``cost_names``."""
+    return jax.tree_util.tree_structure(Plan(0, 0, {k: 0 for k in cost_names}, 0, 0, 0, 0))
+
+
+def _export(config: PlannerConfig, in_tree, leaves, path: Path):
+    """Trace and export ``plan_step`` for ``leaves``, write it to ``path`` (atomically); return (exported, names)."""
+    from legibot_jax.optimize import plan_step as traced_step
+
+    names: list[str] = []
+
+    def flat(*lv):
+        plan = traced_step(*jax.tree_util.tree_unflatten(in_tree, lv), config=config)
+        names.extend(plan.costs)
+        out, tree = jax.tree_util.tree_flatten(plan)
+        assert tree == _plan_tree(plan.costs), "plan_step's output is not a full Plan"
+        return tuple(out)
+
+    exported = jax.export.export(jax.jit(flat))(*leaves)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for target, data in ((path, bytes(exported.serialize())),
+                         (path.with_suffix(".json"), json.dumps({"costs": sorted(names)}).encode())):
+        tmp = target.with_name(f"{target.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, target)
+    return exported, sorted(names)
+
+
+def _load(path: Path):
+    """(exported, cost names) from ``path``, or None when it is missing or does not deserialise."""
+    try:
+        exported = jax.export.deserialize(bytearray(path.read_bytes()))
+        names = json.loads(path.with_suffix(".json").read_text())["costs"]
+        return exported, list(names)
+    except Exception:  # missing, truncated, from another writer mid-way: export again
+        return None
+
+
+def plan_step(args: tuple, config: PlannerConfig) -> Plan:
+    """``optimize.plan_step(*args, config=config)`` through the exported program for these inputs.
+
+    Args:
+        args: ``plan_step``'s positional arguments (scene, weights, warm_path, warm_expected, has_warm,
+            elapsed, warm_candidates, warm_start).
+        config: Static config.
+
+    Returns:
+        The same Plan as ``plan_step`` (the same program, compiled once per process or fetched from the
+        persistent cache).
+    """
+    leaves, in_tree = jax.tree_util.tree_flatten(args)
+    avals = tuple(jax.typeof(x) for x in leaves)
+    k = (config, in_tree, avals)
+    entry = _LOADED.get(k)
+    if entry is None:
+        where = directory()
+        if where is None:
+            raise RuntimeError("legibot_jax.aot is off: enable the compilation cache or call aot.enable(directory)")
+        path = where / f"plan_step-{program_key(config, in_tree, avals)[:40]}.bin"
+        got = _load(path)
+        exported, names = got if got is not None else _export(config, in_tree, leaves, path)
+        entry = _LOADED[k] = (jax.jit(exported.call), _plan_tree(names))
+    fn, out_tree = entry
+    return jax.tree_util.tree_unflatten(out_tree, fn(*leaves))

@@ -1,0 +1,95 @@
+"""legibot_jax.aot: the exported plan step gives plan_step's plans, is keyed by what the program depends on,
+survives a corrupt file, and does not recompile when counts change within capacity."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+import legibot_jax as lj
+from legibot_jax import aot
+from legibot_jax.optimize import plan_step
+
+
+@pytest.fixture
+def aot_dir(tmp_path):
+    aot.enable(tmp_path)
+    try:
+        yield tmp_path
+    finally:
+        aot.enable()  # back to the default: follow the compilation cache
+
+
+def _small():
+    scn = lj.load_scenario("toy-two-goals")
+    cfg = scn.config.replace(task_iters=10, legible_iters=10, warm_iters=5)
+    return scn, cfg
+
+
+def test_exported_plans_equal_traced_ones_and_a_second_load_reads_the_file(aot_dir):
+    scn, cfg = _small()
+    scene = scn.build_scene(cfg)
+    planner = lj.LegibilityPlanner(cfg)
+    first = jax.block_until_ready(planner.plan(scene, scn.weights))
+    files = sorted(aot_dir.glob("plan_step-*.bin"))
+    assert len(files) == 1 and files[0].with_suffix(".json").exists()
+    warm = jax.block_until_ready(planner.plan(scene, scn.weights, warm_start=first, elapsed=0.2))
+    assert len(list(aot_dir.glob("plan_step-*.bin"))) == 1  # the warm replan runs the same program
+    t1 = cfg.horizon + 1
+    import jax.numpy as jnp
+
+    ref = plan_step(scene, scn.weights, jnp.zeros((t1, 2)), jnp.zeros((cfg.max_goals, t1, 2)), jnp.asarray(False),
+                    jnp.asarray(0.0, jnp.float32), jnp.zeros((cfg.n_starts, t1, 2)), jnp.asarray(0, jnp.int32),
+                    config=cfg)
+    np.testing.assert_allclose(np.asarray(first.path), np.asarray(ref.path), atol=1e-5)
+    assert set(first.costs) == set(ref.costs)
+    assert np.all(np.isfinite(np.asarray(warm.path)))
+    aot.enable(aot_dir)  # a fresh process: nothing loaded, the file is read back
+    again = jax.block_until_ready(lj.LegibilityPlanner(cfg).plan(scene, scn.weights))
+    np.testing.assert_allclose(np.asarray(again.path), np.asarray(first.path), atol=1e-6)
+    assert int(again.status) == int(first.status)
+
+
+def test_another_config_is_another_program_and_a_corrupt_file_is_exported_again(aot_dir):
+    scn, cfg = _small()
+    scene = scn.build_scene(cfg)
+    jax.block_until_ready(lj.LegibilityPlanner(cfg).plan(scene, scn.weights))
+    other = cfg.replace(legible_iters=12)
+    jax.block_until_ready(lj.LegibilityPlanner(other).plan(scn.build_scene(other), scn.weights))
+    files = sorted(aot_dir.glob("plan_step-*.bin"))
+    assert len(files) == 2
+    for f in files:
+        f.write_bytes(b"not a program")
+    aot.enable(aot_dir)
+    plan = jax.block_until_ready(lj.LegibilityPlanner(cfg).plan(scene, scn.weights))
+    assert np.all(np.isfinite(np.asarray(plan.path)))
+    assert any(f.read_bytes() != b"not a program" for f in files)
+
+
+def test_counts_and_weights_change_without_a_new_program(aot_dir):
+    scn, cfg = _small()
+    planner = lj.LegibilityPlanner(cfg)
+    rng = np.random.default_rng(0)
+    for k in range(3):
+        scene = lj.make_scene(cfg, goals=rng.uniform(-3, 3, (1 + k, 2)), target=0, robot_xy=(0.0, 0.0),
+                              circles=np.c_[rng.uniform(-3, 3, (k, 2)), np.full(k, 0.3)])
+        plan = jax.block_until_ready(planner.plan(scene, lj.make_weights(lambda_sim=float(k))))
+        assert np.all(np.isfinite(np.asarray(plan.path)))
+    assert len(aot._LOADED) == 1
+    (fn, _), = aot._LOADED.values()
+    assert fn._cache_size() == 1
+    assert len(list(aot_dir.glob("plan_step-*.bin"))) == 1
+
+
+def test_the_default_follows_the_compilation_cache(tmp_path, monkeypatch):
+    aot.enable()
+    monkeypatch.setattr(aot, "_cache_dir", lambda: None)
+    assert aot.directory() is None
+    monkeypatch.setattr(aot, "_cache_dir", lambda: str(tmp_path))
+    assert aot.directory() == tmp_path / "aot"
+    aot.disable()
+    try:
+        assert aot.directory() is None
+    finally:
+        aot.enable()
