@@ -152,7 +152,6 @@ KNOWN_LAYER_VIOLATIONS = {
     "legibot_jax.stack.loop (stack) -> legibot_jax.robot.controller (sim/robot/ros2/perception)",
     "legibot_jax.stack.loop (stack) -> legibot_jax.robot.limits (sim/robot/ros2/perception)",
     "legibot_jax.stack.loop (stack) -> legibot_jax.robot.safety (sim/robot/ros2/perception)",
-    "legibot_jax.stack.loop (stack) -> legibot_jax.robot.sim_base (sim/robot/ros2/perception)",
     "legibot_jax.stack.nodes (stack) -> legibot_jax.robot.controller (sim/robot/ros2/perception)",
 }
 

@@ -16,6 +16,13 @@ import sys
 import time
 
 from legibot_jax.errors import InputError
+from legibot_jax.robot.limits import PEPPER_BOUNDS, RobotLimits
+from legibot_jax.robot.pepper import PepperConnectionError, PepperDrive, parse_robot_url
+from legibot_jax.robot.pepper_sim import PepperSim
+from legibot_jax.ros2.record import BagRecorder  # rosbags itself is imported only when a bag is written
+from legibot_jax.scenario import load_scenario
+from legibot_jax.stack.bus import Bus
+from legibot_jax.stack import loop
 
 log = logging.getLogger(__name__)
 
@@ -67,8 +74,6 @@ def _fail(msg: str) -> int:
 
 def cmd_pepper_sim(args: argparse.Namespace) -> int:
     """``legibot pepper-sim``: serve until Ctrl-C (or ``--duration``)."""
-    from legibot_jax.robot.pepper_sim import PepperSim
-
     x, y, yaw_deg = args.pose
     if not all(math.isfinite(v) for v in (x, y, yaw_deg)):
         raise InputError("--pose", "finite numbers", list(args.pose))
@@ -90,12 +95,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     The robot's URL is checked (:meth:`PepperDrive.probe`) before the planner is compiled, so a
     wrong one is an :class:`InputError` on ``--robot`` (exit 2) within the connect timeout.
     """
-    from legibot_jax.robot.limits import PEPPER_BOUNDS, RobotLimits
-    from legibot_jax.robot.pepper import PepperConnectionError, PepperDrive, parse_robot_url
-    from legibot_jax.scenario import load_scenario
-    from legibot_jax.stack.bus import Bus
-    from legibot_jax.stack.loop import WallClock, run_closed_loop, shared_planner
-
     parse_robot_url(args.robot)
     for name, v in (("--max-time", args.max_time), ("--input-timeout", args.input_timeout)):
         if v is not None and not (math.isfinite(v) and v > 0):
@@ -112,13 +111,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     except PepperConnectionError as e:
         raise InputError("--robot", f"a reachable NAOqi robot ({e})") from None
     # Compile before touching the robot: the loop's wall clock must not run through the compile.
-    shared_planner(scn.config).warmup(scn.scene, scn.weights)
-    clock = WallClock()
+    loop.shared_planner(scn.config).warmup(scn.scene, scn.weights)
+    clock = loop.WallClock()
     drive.clock = clock.now  # odometry stamps and the watchdog on the loop's clock
     recorder = None
     if args.record:
-        from legibot_jax.ros2.record import BagRecorder
-
         recorder = BagRecorder(args.record, time_offset=time.time() - clock.now())
     bus = Bus()
 
@@ -141,7 +138,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             bus.subscribe("/plan", freshness("plan"))
             bus.subscribe("/humans", freshness("humans"))
             t0 = time.monotonic()
-            result = run_closed_loop(scn, drive, planner=args.planner, clock=clock, bus=bus, max_time=args.max_time)
+            result = loop.run_closed_loop(scn, drive, planner=args.planner, clock=clock, bus=bus, max_time=args.max_time)
     except PepperConnectionError as e:
         if recorder is not None:
             recorder.abort()

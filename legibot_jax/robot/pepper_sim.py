@@ -49,9 +49,11 @@ import threading
 import time
 from typing import Any
 
+from legibot_jax.errors import InputError
 from legibot_jax.geometry import wrap_angle
-from legibot_jax.robot.sim_base import SimulatedBase
 from legibot_jax.robot.limits import PEPPER_BOUNDS, RobotLimits
+from legibot_jax.robot.pepper import mask_userinfo
+from legibot_jax.robot.sim_base import SimulatedBase
 from legibot_jax.stack.messages import CmdVel
 
 log = logging.getLogger(__name__)
@@ -300,11 +302,8 @@ class PepperSim:
                  rate_hz: float = 100.0, awake: bool = True):
         if not (isinstance(url, str) and url.startswith("tcp://")) or "@" in url:
             # Serving tcps:// needs SSL certificates that the qi Python API cannot configure.
-            from legibot_jax.errors import InputError
-            from legibot_jax.robot.pepper import mask_userinfo
             raise InputError("--listen", "a tcp://HOST:PORT URL (no user:password)", mask_userinfo(url))
         if not (isinstance(rate_hz, (int, float)) and 1.0 <= rate_hz <= 1000.0):
-            from legibot_jax.errors import InputError
             raise InputError("rate_hz", "a rate in [1, 1000] Hz", rate_hz)
         self._requested_url = url
         self._url: str | None = None

@@ -11,6 +11,7 @@ import argparse
 import sys
 
 from legibot_jax.errors import InputError
+from legibot_jax.ros2.replay import replay_bag  # rosbags itself is imported only when a bag is read
 
 
 def register(subparsers) -> None:
@@ -35,8 +36,6 @@ def register(subparsers) -> None:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     """``legibot replay BAG``: plans from a recorded bag, written as JSON beside it."""
-    from legibot_jax.ros2.replay import replay_bag
-
     if args.max_plans is not None and args.max_plans < 1:
         raise InputError("--max-plans", "a positive integer", args.max_plans)
     result = replay_bag(args.bag, args.out, scenario=args.scenario, target=args.target, planner=args.planner,

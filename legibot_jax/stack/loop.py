@@ -17,7 +17,6 @@ import numpy as np
 
 from legibot_jax.errors import InputError
 from legibot_jax.planner import LegibilityPlanner
-from legibot_jax.robot.sim_base import SimulatedBase
 from legibot_jax.robot.controller import TrajectoryController
 from legibot_jax.robot.limits import RobotLimits
 from legibot_jax.obstacles import PERSON_RADIUS, Obstacles, clearance, scenario_obstacles
@@ -29,9 +28,13 @@ from legibot_jax.types import Weights
 
 
 class SimClock:
-    """Simulated time: ``sleep`` advances the simulated base instead of waiting."""
+    """Simulated time: ``sleep`` advances the simulated base instead of waiting.
 
-    def __init__(self, base: SimulatedBase | None = None):
+    Args:
+        base: Anything with ``advance(dt)`` (a :class:`~legibot_jax.robot.sim_base.SimulatedBase`), or None.
+    """
+
+    def __init__(self, base=None):
         self.t = 0.0
         self.base = base
 
@@ -246,7 +249,8 @@ def run_closed_loop(scenario: Scenario, drive, *, planner: str = "legible", weig
         drive: A :class:`~legibot_jax.robot.drive.Drive`.
         planner: "legible" or "baseline" (λ_sim = λ_fov = 0).
         weights: Weights (default: the scenario's).
-        clock: :class:`SimClock` (default when ``drive`` is a SimulatedBase) or :class:`WallClock`.
+        clock: :class:`SimClock` (default when ``drive`` can be advanced in time, i.e. has ``advance(dt)``
+            like :class:`~legibot_jax.robot.sim_base.SimulatedBase`) or :class:`WallClock`.
         bus: The bus (default: a new one); attach recorders to it.
         control_rate: Hz.
         replan_rate: Hz.
@@ -275,7 +279,7 @@ def run_closed_loop(scenario: Scenario, drive, *, planner: str = "legible", weig
     weights = scenario.weights if weights is None else weights
     bus = bus or Bus()
     if clock is None:
-        clock = SimClock(drive) if isinstance(drive, SimulatedBase) else WallClock()
+        clock = SimClock(drive) if callable(getattr(drive, "advance", None)) else WallClock()
     control_dt = 1.0 / control_rate
     replan_every = max(1, round(control_rate / replan_rate))
     deadline = replan_every * control_dt if deadline is None else deadline
