@@ -14,6 +14,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle, Wedge  # noqa: E402
 
+from legibot_jax.outputs import atomic_path  # noqa: E402
+
 TARGET_COLOUR = "tab:green"
 OTHER_COLOUR = "tab:red"
 LEGIBLE_COLOUR = "tab:blue"
@@ -78,8 +80,6 @@ def frame_limits(ax, scenario, extra_points=()) -> None:
 
 def plot_plan(scenario, path_out, *, legible, baseline, expected, title: str | None = None) -> None:
     """Write a Fig. 1-style PNG of one planning step (``path_out`` is written atomically)."""
-    from legibot_jax.outputs import atomic_path
-
     fig, ax = plt.subplots(figsize=(6, 7))
     draw_scene(ax, scenario)
     draw_paths(ax, scenario, legible=legible, baseline=baseline, expected=expected)

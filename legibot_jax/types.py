@@ -310,8 +310,6 @@ class PlannerConfig:
     max_accel: float = 0.5
 
     def __post_init__(self):
-        from legibot_jax.errors import InputError
-
         if self.optimizer not in DEFAULT_ITERS:
             raise InputError("planner.optimizer", " or ".join(f'"{k}"' for k in DEFAULT_ITERS), self.optimizer)
         for name, default in zip(("task_iters", "legible_iters", "warm_iters"), DEFAULT_ITERS[self.optimizer]):
