@@ -514,7 +514,7 @@ class PepperLink:
             self._lost(session, f"{method} got no answer within {self.call_timeout:g} s")
             raise _LinkDown(method)
         self.check_failure(session, method, fut)
-        raise RuntimeError(f"Pepper at {self.url}: ALMotion.{method} failed: {self.redact(fut.error())}")
+        raise RuntimeError(f"Pepper at {self.url}: ALMotion.{method} failed: {self.redact(_failure(fut))}")
 
     def post(self, method: str, *args):
         """Start ``ALMotion.method(*args)`` without waiting (NAOqi's ``post``); returns its qi future.
@@ -548,7 +548,7 @@ class PepperLink:
         t_end = time.monotonic() + min(0.1, self.call_timeout)
         while True:
             if session is not self.session or self.is_lost(session):
-                self._lost(session, f"{method} failed: {self.redact(fut.error())}")
+                self._lost(session, f"{method} failed: {self.redact(_failure(fut))}")
                 raise _LinkDown(method)
             if time.monotonic() >= t_end:
                 return
@@ -611,7 +611,12 @@ def _wait(proxy, method: str, args: tuple, timeout: float):
     if state == qi.FutureState.Running:
         fut.cancel()
         raise RuntimeError(f"{method}: no answer within {timeout:g} s")
-    raise RuntimeError(f"{method}: {fut.error() if fut.hasError() else state}")
+    raise RuntimeError(f"{method}: {_failure(fut)}")
+
+
+def _failure(fut) -> str:
+    """What a finished, unsuccessful qi future says: its error, or that it was cancelled."""
+    return str(fut.error()) if fut.hasError() else ("cancelled" if fut.isCanceled() else "no value")
 
 
 def _close_quietly(session) -> None:
@@ -936,7 +941,7 @@ class PepperDrive:
     def _on_reconnected(self, session, motion, life, attempt: int) -> None:
         """On the reconnect thread: adopt the new session; the robot is stopped (setup) and held."""
         with self._lock:
-            if self._state is not LinkState.DOWN:  # closed meanwhile
+            if self._state is LinkState.CLOSED:  # closed meanwhile
                 _close_quietly(session)
                 return
             old = self.link.adopt(session, motion, life)
@@ -945,6 +950,8 @@ class PepperDrive:
             self._down_since = None
             self.reconnects += 1
             self._apply(LinkEvent.RECONNECTED)
+            if self.link.is_lost():  # the new session dropped before it was adopted: down again, retried
+                self._on_lost("the new session was lost while reconnecting")
         _close_quietly(old)
         log.warning("reconnected to Pepper at %s after %d attempt(s); robot stopped and held until %s",
                     self.url, attempt,
@@ -1092,7 +1099,7 @@ class PepperDrive:
             if fut.hasError():
                 self._move_to_future, self._move_to_state = None, MoveToState.IDLE
                 self.link.check_failure(self.link.session, "moveTo", fut)  # raises _LinkDown if the link is why
-                raise RuntimeError(f"Pepper at {self.url}: ALMotion.moveTo failed: {self.link.redact(fut.error())}")
+                raise RuntimeError(f"Pepper at {self.url}: ALMotion.moveTo failed: {self.link.redact(_failure(fut))}")
             if fut.value() is True:  # reached its goal before a successor came: the robot stopped by itself
                 self._move_to_state = MoveToState.RAN_OUT
                 self.self_stops += 1
