@@ -357,7 +357,7 @@ class PepperLink:
         backoff: ``(first, max)`` delays between reconnection attempts, s.
         on_lost: ``on_lost(reason)``, called once per lost session, from any thread (a qi thread for a
             signal): it must not block on I/O.
-        on_reconnected: ``on_reconnected(session, motion, life)``, called on the reconnect thread.
+        on_reconnected: ``on_reconnected(session, motion, life, attempts)``, called on the reconnect thread.
     """
 
     def __init__(self, url: str, user: str, secret: "_Secret | None", *, connect_timeout: float, call_timeout: float,
