@@ -4,13 +4,19 @@
 Rates exclude the compile (the first batch) unless the row says otherwise.
 
 Environment:
-    LEGIBOT_BENCH_BATCH: rollouts per batch (default 64).
+    LEGIBOT_BENCH_BATCH: rollouts per batch of the sweep and tune rows, and the largest rate row (default 64).
+    LEGIBOT_BENCH_BATCHES: batch sizes of the rate rows (default ``"1,8,64"``, each capped at LEGIBOT_BENCH_BATCH).
     LEGIBOT_BENCH_SWEEP_GRID: points per axis of the timed closed-loop sweep (default 32). Below 32 the
         32 × 32 time is projected from the measured rate, and the row says so.
     LEGIBOT_BENCH_TUNE_GRID: ``"NS,NF"`` points of tune's coarse grid (default ``"9,5"``; the CLI's is 33,17).
     LEGIBOT_BENCH_TUNE: "0" skips the tune row.
-    LEGIBOT_BENCH_PAIR: "1" also times the rollout without the safety filter (``RolloutConfig(safety=False)``,
-        the rollout before the filter was ported) in the same process, for a before/after pair.
+    LEGIBOT_BENCH_PAIR: "1" (or "slots") also times, in the same process, the rollout before its planner
+        scenes were cut to ``circle_slots = 4`` discs (``RolloutConfig(circle_slots=None)``: the loop's 16) at
+        every batch size of the rate rows up to 8; "safety" times the rollout without the safety filter
+        (``RolloutConfig(safety=False)``, the rollout before the filter was ported).
+    LEGIBOT_BENCH_HOST_DEVICES: split the CPU into this many XLA host devices
+        (``--xla_force_host_platform_device_count``, set before jax is imported) and shard every batch across
+        them (the sweep's ``shard_map``); default 1.
 """
 
 from __future__ import annotations
@@ -24,6 +30,10 @@ import time
 SCENARIO = "restaurant-s1-target0"
 TUNE_SCENARIO = "restaurant-s2-target0"
 TUNE_TARGET = 0.9
+HOST_DEVICES = int(os.environ.get("LEGIBOT_BENCH_HOST_DEVICES", "1"))
+if HOST_DEVICES > 1 and "jax" not in sys.modules:
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
+                               f" --xla_force_host_platform_device_count={HOST_DEVICES}").strip()
 
 
 def _machine() -> str:
@@ -33,8 +43,8 @@ def _machine() -> str:
     return f"{platform.machine()} {os.cpu_count()} cores, {len(jax.devices())} × {d.device_kind} ({d.platform})"
 
 
-def _rollout_rate(batch: int, safety: bool = True) -> dict:
-    """Two batches of ``batch`` closed-loop runs over a λ grid; the second is timed."""
+def _rollout_rate(batch: int, **rollout_kw) -> dict:
+    """Two batches of ``batch`` closed-loop runs over a λ grid; the second is timed (wall and process CPU time)."""
     import numpy as np
 
     import legibot_jax as lj
@@ -42,14 +52,16 @@ def _rollout_rate(batch: int, safety: bool = True) -> dict:
     from legibot_jax.sweep import run_batches
 
     scn = lj.load_scenario(SCENARIO)
-    rcfg = RolloutConfig(scn.config, safety=safety)
+    rcfg = RolloutConfig(scn.config, **rollout_kw)
     steps = default_steps(scn, rcfg)
     n = 2 * batch
     ls, lf = np.linspace(0.0, 80.0, n), np.linspace(0.0, 4.0, n)[::-1]
     ws = [scn.weights._replace(lambda_sim=np.float32(a), lambda_fov=np.float32(b)) for a, b in zip(ls, lf)]
     rs = rollout_scene(scn, rcfg)
-    out, timing = run_batches(rcfg.planner, [rs] * n, ws, batch_size=batch, devices=1,
+    c0 = time.process_time()
+    out, timing = run_batches(rcfg.planner, [rs] * n, ws, batch_size=batch, devices=HOST_DEVICES,
                               make_fn=lambda shard: rollout_fn(rcfg, steps, True, shard))
+    timing["cpu_s"] = time.process_time() - c0
     timing["arrived"] = int(np.sum(out.arrived))
     timing["mean_replans"] = float(np.mean(out.replans))
     timing["collisions"] = int(np.sum(out.collisions))
@@ -88,25 +100,31 @@ def _tune(grid: tuple[int, int], batch: int) -> dict:
             "sim_collisions": run.collisions}
 
 
+def _rate_row(r: dict, what: str, machine: str) -> dict:
+    return {"benchmark": f"{what}, batched over {r['batch_size']} weight sets",
+            "value": round(r["plans_per_s"], 2), "unit": "rollouts/s",
+            "note": f"{machine}; {SCENARIO}, mean {r['mean_replans']:.0f} replans per run, "
+                    f"{r['arrived']}/{r['plans']} arrived; first batch (compile + run) {r['first_batch_s']:.0f} s; "
+                    f"load average {os.getloadavg()[0]:.1f}; goal ≥ 20 over 64"}
+
+
 def run() -> list[dict]:
     batch = int(os.environ.get("LEGIBOT_BENCH_BATCH", "64"))
+    batches = sorted({min(int(b), batch) for b in os.environ.get("LEGIBOT_BENCH_BATCHES", "1,8,64").split(",")})
+    pair = os.environ.get("LEGIBOT_BENCH_PAIR", "0")
     grid = int(os.environ.get("LEGIBOT_BENCH_SWEEP_GRID", "32"))
     tg = tuple(int(v) for v in os.environ.get("LEGIBOT_BENCH_TUNE_GRID", "9,5").split(","))
     machine = _machine()
     rows = []
-    r = _rollout_rate(batch)
-    rows.append({"benchmark": f"closed-loop rollouts, batched over {r['batch_size']} weight sets",
-                 "value": round(r["plans_per_s"], 2), "unit": "rollouts/s",
-                 "note": f"{machine}; {SCENARIO}, mean {r['mean_replans']:.0f} replans per run, "
-                         f"{r['arrived']}/{r['plans']} arrived; goal ≥ 20"})
-    rows.append({"benchmark": "first batch (compile + run)", "value": round(r["first_batch_s"], 1), "unit": "s",
-                 "note": "once per config, steps and batch size"})
-    if os.environ.get("LEGIBOT_BENCH_PAIR", "0") == "1":
-        b = _rollout_rate(batch, safety=False)
-        rows.append({"benchmark": f"the same without the safety filter (before), batched over {b['batch_size']}",
-                     "value": round(b["plans_per_s"], 2), "unit": "rollouts/s",
-                     "note": f"same process; mean {b['mean_replans']:.0f} replans, {b['arrived']}/{b['plans']} arrived, "
-                             f"first batch {b['first_batch_s']:.0f} s"})
+    for b in batches:  # before and after interleaved, so that both see the same machine load
+        if pair in ("1", "slots") and b <= 8:
+            r0 = _rollout_rate(b, circle_slots=None)
+            rows.append(_rate_row(r0, "before: closed-loop rollouts with the loop's 16 circle slots", machine))
+        if pair == "safety":
+            r0 = _rollout_rate(b, safety=False)
+            rows.append(_rate_row(r0, "before: closed-loop rollouts without the safety filter", machine))
+        r = _rollout_rate(b)
+        rows.append(_rate_row(r, "closed-loop rollouts (circle_slots = 4)", machine))
     if grid >= 32:
         s = _sweep_time(grid, batch)
         rows.append({"benchmark": f"{grid} × {grid} closed-loop sweep, one scene", "value": round(s["total_s"], 1),

@@ -93,6 +93,12 @@ class RolloutConfig:
         safety_scales: The filter's candidate scales of the linear velocity.
         record_plans: Also return every replan's path, winning lane and iteration count
             (:attr:`RolloutResult.plans`; the Python loop logs them in ``RunResult.replans``).
+        circle_slots: Circle capacity C of the rollout's planner scenes (:attr:`planner_config`): the observers
+            away from any table plus ``max_people`` walker slots (tables live in the distance grid). The Python
+            loop's planner pads to ``planner.max_circles`` (16 by default); a masked slot adds nothing to any
+            cost or gradient, but every slot is computed in every iteration of every lane, and on a CPU the
+            clearance terms' cost grows with C (README, rollout speed: 16 → 4 slots is about 3× per replan).
+            None keeps ``planner.max_circles``. A scene with more discs raises a CapacityError naming it.
     """
 
     planner: PlannerConfig
@@ -114,6 +120,7 @@ class RolloutConfig:
     safety_margin: float = SAFETY_MARGIN
     safety_scales: tuple = SAFETY_SCALES
     record_plans: bool = False
+    circle_slots: int | None = 4
 
     def __post_init__(self):
         if not isinstance(self.planner, PlannerConfig):
@@ -128,6 +135,9 @@ class RolloutConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name == "max_people" else 2):
                 raise InputError(f"rollout.{name}", "an integer ≥ 2" if name != "max_people" else "an integer ≥ 1", v)
+        cs = self.circle_slots
+        if cs is not None and (isinstance(cs, bool) or not isinstance(cs, int) or cs < self.max_people):
+            raise InputError("rollout.circle_slots", f"None or an integer ≥ max_people ({self.max_people})", cs)
         if not isinstance(self.record_plans, bool):
             raise InputError("rollout.record_plans", "true or false", self.record_plans)
         if not isinstance(self.safety, bool):
@@ -149,6 +159,14 @@ class RolloutConfig:
     def replan_every(self) -> int:
         """Control ticks per replan (the Python loop's ``round(control_rate / replan_rate)``)."""
         return max(1, round(self.control_rate / self.replan_rate))
+
+    @property
+    def planner_config(self) -> PlannerConfig:
+        """The planner config the rollout plans with: :attr:`planner` with at most ``circle_slots`` circles."""
+        p = self.planner
+        if self.circle_slots is None or self.circle_slots >= p.max_circles:
+            return p
+        return dataclasses.replace(p, max_circles=self.circle_slots)
 
     @property
     def limits(self) -> RobotLimits:
@@ -286,6 +304,7 @@ def rollout_scene(scenario: Scenario, config: RolloutConfig, *, max_time: float 
         if getattr(scenario.robot, name) != getattr(cfg, name):
             raise InputError(f"robot.{name}", f"{getattr(cfg, name)!r} (the rollout config's planner.{name})",
                              getattr(scenario.robot, name))
+    cfg = config.planner_config
     mt = default_max_time(scenario) if max_time is None else max_time
     if isinstance(mt, bool) or not isinstance(mt, (int, float)) or not (0 < mt < math.inf):
         raise InputError("max_time", "a positive finite number of seconds", mt)
@@ -305,7 +324,8 @@ def rollout_scene(scenario: Scenario, config: RolloutConfig, *, max_time: float 
         fixed = np.concatenate([static, lone_discs])
     n_fixed = len(fixed)
     if n_fixed + config.max_people > cfg.max_circles:
-        raise CapacityError("circles", f"planner discs + max_people ≤ planner.max_circles = {cfg.max_circles}",
+        raise CapacityError("circles", f"observers away from tables + max_people ≤ {cfg.max_circles} (the rollout "
+                            "config's circle_slots, capped by planner.max_circles)",
                             n_fixed + config.max_people)
     circles = np.concatenate([fixed, np.zeros((config.max_people, 3))])
     circles[n_fixed:, 2] = config.person_radius
@@ -317,7 +337,7 @@ def rollout_scene(scenario: Scenario, config: RolloutConfig, *, max_time: float 
                        robot_radius=scenario.robot.radius, arrive_distance=scenario.robot.arrive_distance,
                        origin_xy=scenario.robot.xy, **kw)
     scene = scene._replace(circle_mask=scene.circle_mask.at[n_fixed:].set(False))
-    n_static_cap = max(cfg.max_circles, len(static))
+    n_static_cap = max(config.planner.max_circles, len(static))
     tables = np.zeros((n_static_cap, 3))
     tables[: len(static)] = static
     static_mask = np.arange(n_static_cap) < len(static)
@@ -459,7 +479,7 @@ def _vel_world(yaw, cmd):
 
 
 def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) -> RolloutResult:
-    pc = config.planner
+    pc = config.planner_config
     dt_c = config.control_dt
     R = config.replan_every
     limits = config.limits

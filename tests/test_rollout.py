@@ -283,3 +283,37 @@ def test_the_rollout_filters_every_command_as_the_loop_does(setup):
     for run_xy, t_end in ((tj[-1, 1:3], tj[-1, 0]), (filtered.trajectory[-1, 1:3], filtered.trajectory[-1, 0])):
         assert 0.0 <= clearance_at(scn, run_xy, t_end, observers=True) <= 0.15
     assert _path_distance(tj[:, 1:3], filtered.trajectory[:, 1:3]).max() <= PATH_BOUND
+
+
+def test_fewer_circle_slots_plan_the_same():
+    """The rollout's planner scenes hold ``circle_slots`` discs (lone observers + walker slots), not the loop's 16:
+    the empty slots add nothing, so a cold and a warm plan agree with the 16-slot ones; too few slots is an error."""
+    from legibot_jax.optimize import plan_step
+    from legibot_jax.rollout import planner_scene
+
+    for name in ("crossing-pedestrian", "fig1-two-goals"):  # a walker in its slot; two lone observers
+        scn = lj.load_scenario(name)
+        plans = []
+        for slots in (None, 4):
+            cfg = RolloutConfig(scn.config, circle_slots=slots)
+            pc = cfg.planner_config
+            assert pc.max_circles == (scn.config.max_circles if slots is None else 4)
+            rs = rollout_scene(scn, cfg)
+            assert rs.scene.circles.shape == (pc.max_circles, 3)
+            sc = planner_scene(rs, jnp.float32(2.0), rs.scene.robot_xy, rs.scene.robot_yaw, jnp.array([0.3, 0.1]))
+            assert int(np.sum(np.asarray(sc.circle_mask))) == (1 if name == "crossing-pedestrian" else 2)
+            t1, g = pc.horizon + 1, pc.max_goals
+            cold = plan_step(sc, scn.weights, jnp.zeros((t1, 2)), jnp.zeros((g, t1, 2)), False, 0.0,
+                             jnp.zeros((pc.n_starts, t1, 2)), 0, config=pc)
+            sc2 = sc._replace(robot_xy=cold.path[1])
+            warm = plan_step(sc2, scn.weights, cold.path, cold.expected_paths, True, pc.dt, cold.candidates,
+                             cold.start, config=pc)
+            plans.append((np.asarray(cold.path), np.asarray(warm.path)))
+        for a, b in zip(*plans):
+            np.testing.assert_allclose(a, b, atol=1e-4)
+    with pytest.raises(CapacityError) as e:  # two lone observers and two walker slots do not fit in three
+        rollout_scene(scn, RolloutConfig(scn.config, circle_slots=3))
+    assert e.value.field == "circles"
+    with pytest.raises(InputError) as e:
+        RolloutConfig(scn.config, circle_slots=1)  # fewer than max_people = 2
+    assert e.value.field == "rollout.circle_slots"
