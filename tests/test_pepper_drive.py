@@ -170,7 +170,8 @@ def test_a_move_to_that_no_successor_replaces_stops_the_robot_by_itself(sim):
         assert wait_for(lambda: sim.state()["mode"] == "idle", 3.0)  # no successor: it ended by itself
         assert sim.state()["velocity"] == (0.0, 0.0, 0.0)
         assert not [n for t, n, _ in sim.calls() if t > t_last]  # nothing was sent to stop it
-        assert drive.move_to_state is MoveToState.RAN_OUT and drive.self_stops == 1
+        # the robot is idle in the simulator's own process at once; its moveTo's answer still has to reach the drive
+        assert wait_for(lambda: drive.move_to_state is MoveToState.RAN_OUT, 1.0) and drive.self_stops == 1
         drive.clock = clock
         drive_for(drive, FWD, 0.2)  # the next command moves it again
         assert drive.move_to_state is MoveToState.RUNNING and sim.state()["target"] != (0.0, 0.0, 0.0)
