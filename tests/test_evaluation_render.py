@@ -127,3 +127,16 @@ def test_the_study_camera_is_the_perception_camera_model():
     np.testing.assert_allclose(project_point(cam, pts), uv + 0.5, atol=1e-9)   # edges = centres + 0.5
     r, u, f = cam.basis()
     assert np.dot(r, f) == pytest.approx(0.0, abs=1e-12) and u[2] > 0           # right, up, forward
+
+
+def test_the_outline_hull_is_convex_counter_clockwise_and_contains_every_point():
+    from legibot_jax.evaluation.render import _hull
+
+    pts = np.random.default_rng(3).normal(size=(48, 2))
+    h = _hull(pts)
+    edges = np.roll(h, -1, axis=0) - h
+    # Every point lies on the left of (or on) every edge of a counter-clockwise convex polygon.
+    cross = edges[:, None, 0] * (pts[None, :, 1] - h[:, None, 1]) - edges[:, None, 1] * (pts[None, :, 0] - h[:, None, 0])
+    assert len(h) >= 3 and np.all(cross >= -1e-12)
+    assert set(map(tuple, h)) <= set(map(tuple, pts))
+    np.testing.assert_array_equal(_hull(np.array([[2.0, 2.0], [0.0, 0.0], [1.0, 1.0]])), [[0.0, 0.0], [2.0, 2.0]])

@@ -34,6 +34,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation._inputs import as_trajectory, positive
@@ -169,24 +170,17 @@ def _clip_polygon(cam: np.ndarray, near: float) -> np.ndarray:
 
 
 def _hull(points: np.ndarray) -> np.ndarray:
-    """2-D convex hull (Andrew's monotone chain), counter-clockwise ``(h, 2)``."""
-    pts = sorted(map(tuple, points))
+    """2-D convex hull of ``(k, 2)`` points, counter-clockwise ``(h, 2)`` (:class:`scipy.spatial.ConvexHull`).
+
+    Fewer than three distinct points come back as they are; collinear points give the segment's two ends.
+    """
+    pts = np.unique(np.asarray(points, dtype=float), axis=0)
     if len(pts) < 3:
-        return np.array(pts)
-
-    def cross(o, a, b):
-        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-
-    lower, upper = [], []
-    for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
-            lower.pop()
-        lower.append(p)
-    for p in reversed(pts):
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
-            upper.pop()
-        upper.append(p)
-    return np.array(lower[:-1] + upper[:-1])
+        return pts
+    try:
+        return pts[ConvexHull(pts).vertices]  # in 2-D, Qhull lists the vertices counter-clockwise
+    except QhullError:  # flat: every point on one line
+        return pts[[0, -1]]
 
 
 _RING = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
