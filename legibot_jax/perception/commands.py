@@ -26,11 +26,15 @@ import numpy as np
 from legibot_jax.argtypes import finite_float, positive_float
 from legibot_jax.errors import InputError
 from legibot_jax.geometry import wrap_angle
+from legibot_jax.outputs import atomic_path, write_json
 from legibot_jax.perception import keypoints as K
 from legibot_jax.perception.camera import HeadCamera, HeadCameraMount, PinholeCamera, pepper_head_camera
+from legibot_jax.perception.detector import UltralyticsPoseDetector
 from legibot_jax.perception.keypoints import PoseDetections
+from legibot_jax.perception.mediapipe_detector import MediaPipePoseDetector
 from legibot_jax.perception.people import (SOURCE_HEAD, SOURCE_LEGS, SOURCE_TORSO, PeopleMeasurement,
                                            PeopleParams, measure_people)
+from legibot_jax.tables import format_table
 
 #: Names of the position sources in the JSON (``PeopleMeasurement.source``).
 SOURCE_NAMES = {SOURCE_LEGS: "legs", SOURCE_TORSO: "torso", SOURCE_HEAD: "head"}
@@ -143,14 +147,10 @@ def make_detector(name: str, weights: str | None = None):
         if weights is not None:
             raise InputError("--weights", "no weights with --detector mediapipe (its model ships in the package); "
                              "weights are for --detector ultralytics", weights)
-        from legibot_jax.perception.mediapipe_detector import MediaPipePoseDetector
-
         return MediaPipePoseDetector()
     if name == "ultralytics":
         if weights is None:
             raise InputError("--weights", "a YOLOv8-pose .pt file with --detector ultralytics (never downloaded)")
-        from legibot_jax.perception.detector import UltralyticsPoseDetector
-
         return UltralyticsPoseDetector(weights)
     raise InputError("--detector", "mediapipe or ultralytics", name)
 
@@ -408,9 +408,6 @@ def render_overlay(rgb: np.ndarray, res: FrameResult, records: list[dict], thres
 
 def cmd_perceive(args) -> int:
     """``legibot perceive IMAGE ...``: see the module docstring."""
-    from legibot_jax.outputs import atomic_path, write_json
-    from legibot_jax.tables import format_table
-
     # Validate everything before running the detector.
     rgb = load_image(args.image)
     hgt, wid = rgb.shape[:2]

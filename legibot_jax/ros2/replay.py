@@ -30,10 +30,17 @@ import math
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from legibot_jax.errors import InputError
+from legibot_jax.maps import distance_grid
+from legibot_jax.outputs import write_json
+from legibot_jax.perception.occupancy import LogOddsGrid
+from legibot_jax.planner import LegibilityPlanner, plan_to_numpy
 from legibot_jax.ros2.convert import RosDecoder, typestore
+from legibot_jax.scenario import Scenario, load_scenario, make_scene
+from legibot_jax.types import PlannerConfig, make_weights
 
 #: Largest LIDAR grid built when the bag has no /map (the resolution is coarsened to fit).
 _MAX_GRID_CELLS = 400 * 400
@@ -159,8 +166,6 @@ def load_bag(path: str | Path, people_topic: str = "/humans", *, salvage: bool =
 
 def _grid_for(events, scenario):
     """A LogOddsGrid for the bag (from /map's geometry, or covering odometry ± scan reach), or None."""
-    from legibot_jax.perception.occupancy import LogOddsGrid
-
     if scenario is not None and scenario.grid is not None:
         return None
     maps = [m for _, t, m in events if t == "/map"]
@@ -212,13 +217,6 @@ def replay_bag(path: str | Path, out_path: str | Path | None = None, *, scenario
         InputError: Unreadable bag, no ``/odom``, or bad arguments; :class:`DamagedBagError` for a damaged
             bag without ``salvage``. Nothing is written then.
     """
-    import jax
-
-    from legibot_jax.maps import distance_grid
-    from legibot_jax.planner import LegibilityPlanner, plan_to_numpy
-    from legibot_jax.scenario import Scenario, load_scenario, make_scene
-    from legibot_jax.types import PlannerConfig, make_weights
-
     if planner not in ("legible", "baseline"):
         raise InputError("planner", '"legible" or "baseline"', planner)
     if isinstance(scenario, (str, Path)):
@@ -301,8 +299,6 @@ def replay_bag(path: str | Path, out_path: str | Path | None = None, *, scenario
         "bag_read": contents.report(),
         "plans": plans,
     }
-    from legibot_jax.outputs import write_json
-
     out = Path(out_path) if out_path is not None else default_out_path(path)
     write_json(out, doc)
     doc["out"] = str(out)
