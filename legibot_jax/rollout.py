@@ -12,11 +12,11 @@ ground-truth perception and no wall-clock deadline:
   since it was made) on the scene the planner node would build: static tables and walls, the observers
   that do not sit at a table and the walking people as discs of ``person_radius`` (people predicted at
   their current velocity), O* with its head heading at that time;
-* the trajectory controller (:func:`~legibot_jax.robot.controller.follow`, the same array-generic
+* the trajectory controller (:func:`~legibot_jax.control.controller.follow`, the same array-generic
   function the Python controller calls) turns the plan into a twist, the base clamps it to its limits
-  (:func:`~legibot_jax.robot.controller.clamp_twist`) and integrates it exactly
-  (:func:`~legibot_jax.robot.sim_base.integrate_twist`), holonomic or unicycle;
-* every command first passes the loop's safety filter (:func:`~legibot_jax.robot.safety.safe_command`, the
+  (:func:`~legibot_jax.control.controller.clamp_twist`) and integrates it exactly
+  (:func:`~legibot_jax.control.kinematics.integrate_twist`), holonomic or unicycle;
+* every command first passes the loop's safety filter (:func:`~legibot_jax.control.safety.safe_command`, the
   same array-generic function, on the scenario's circles, walls and people at fixed capacity, masked);
 * warm starts are those of :meth:`LegibilityPlanner.plan <legibot_jax.planner.LegibilityPlanner.plan>`: the
   last valid plan's path, expected paths and (when :func:`~legibot_jax.optimize.plan_step` takes
@@ -52,10 +52,10 @@ from legibot_jax.batching import resolve_devices, shard_batch
 from legibot_jax.errors import CapacityError, InputError
 from legibot_jax.geometry import wrap_angle
 from legibot_jax.optimize import plan_step
-from legibot_jax.robot.sim_base import integrate_twist
-from legibot_jax.robot.controller import TrajectoryController, clamp_twist, follow
-from legibot_jax.robot.limits import RobotLimits
-from legibot_jax.robot.safety import (PERSON_RADIUS, SAFETY_MARGIN, SAFETY_SCALES, Obstacles, disc_clearance,
+from legibot_jax.control.kinematics import integrate_twist
+from legibot_jax.control.controller import TrajectoryController, clamp_twist, follow
+from legibot_jax.control.limits import RobotLimits
+from legibot_jax.control.safety import (PERSON_RADIUS, SAFETY_MARGIN, SAFETY_SCALES, Obstacles, disc_clearance,
                                     safe_command)
 from legibot_jax.scenario import Scenario, make_scene
 from legibot_jax.types import PlannerConfig, Scene, Status, Weights
@@ -79,15 +79,15 @@ class RolloutConfig:
         replan_rate: Replans per second, Hz (``control_rate / replan_rate`` rounds to the ticks per replan).
         hold_time: The controller follows the last valid plan at most this long without a new one, s.
         k_pos, k_yaw, lead, face_motion_speed: The trajectory controller's gains (see
-            :class:`~legibot_jax.robot.controller.TrajectoryController`).
+            :class:`~legibot_jax.control.controller.TrajectoryController`).
         max_omega, max_alpha: Yaw-rate and yaw-acceleration limits of the base, rad/s, rad/s².
         person_radius: Radius of a person as the planner's obstacle (body plus personal space), m.
         body_radius: Radius of a seated observer's body for the clearance (collision) check, m.
         max_people: Capacity for walking people.
         max_waypoints: Capacity for each person's waypoints (``(t, x, y)`` rows).
         max_schedule: Capacity for O*'s head-heading schedule rows.
-        safety: Pass every command through the safety filter (:func:`~legibot_jax.robot.safety.safe_command`,
-            the function the Python loop's :class:`~legibot_jax.robot.safety.SafetyFilter` calls), as
+        safety: Pass every command through the safety filter (:func:`~legibot_jax.control.safety.safe_command`,
+            the function the Python loop's :class:`~legibot_jax.control.safety.SafetyFilter` calls), as
             ``legibot simulate`` does by default.
         safety_margin: The filter's clearance margin, m.
         safety_scales: The filter's candidate scales of the linear velocity.

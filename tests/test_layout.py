@@ -145,15 +145,10 @@ def _import_graph_tool():
     return mod, mod.edges(root / "legibot_jax")
 
 
-#: Upward imports that exist today, each to be removed by moving the module (not by adding to this list):
-#: the production loop and nodes in stack/ run the robot's controller, limits, safety filter and
-#: simulated base, which live in robot/.
-KNOWN_LAYER_VIOLATIONS = {
-    "legibot_jax.stack.loop (stack) -> legibot_jax.robot.controller (sim/robot/ros2/perception)",
-    "legibot_jax.stack.loop (stack) -> legibot_jax.robot.limits (sim/robot/ros2/perception)",
-    "legibot_jax.stack.loop (stack) -> legibot_jax.robot.safety (sim/robot/ros2/perception)",
-    "legibot_jax.stack.nodes (stack) -> legibot_jax.robot.controller (sim/robot/ros2/perception)",
-}
+#: Upward imports that exist today, each to be removed by moving the module (not by adding to this list).
+#: None are left: the controller, limits, kinematics and safety filter that the production loop runs
+#: live in ``control/``, in the stack's layer.
+KNOWN_LAYER_VIOLATIONS: set[str] = set()
 
 
 def test_the_import_graph_has_no_cycle():
@@ -197,6 +192,6 @@ def test_function_local_internal_imports_are_gone_from_the_evaluation_simulator_
     # what remains function-local elsewhere is an optional dependency's module (qi, rosbags, mediapipe, ...)
     _, es = _import_graph_tool()
     mine = ("legibot_jax.evaluation", "legibot_jax.sim", "legibot_jax.cli", "legibot_jax.argtypes",
-            "legibot_jax.obstacles", "legibot_jax.geometry", "legibot_jax.robot.safety", "legibot_jax.perception.camera",
+            "legibot_jax.obstacles", "legibot_jax.geometry", "legibot_jax.control.safety", "legibot_jax.perception.camera",
             "legibot_jax.stack.loop")
     assert [(a, b) for a, b, local in es if local and a.startswith(mine)] == []

@@ -11,7 +11,7 @@ import pytest
 
 import legibot_jax as lj
 from legibot_jax.optimize import plan_step
-from legibot_jax.robot.limits import RobotLimits
+from legibot_jax.control.limits import RobotLimits
 from legibot_jax.scenario import Goal, Observer, Person, RobotSpec, Scenario
 from legibot_jax.sim import simulate
 from legibot_jax.sim.loop import clearance_at

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from legibot_jax.errors import InputError
-from legibot_jax.robot.limits import RobotLimits
+from legibot_jax.control.limits import RobotLimits
 from legibot_jax.robot.pepper import (BRAKE_ACCEL, ENV_PASSWORD, CommandMode, MoveToState, PepperConnectionError,
                                       PepperDrive, mask_userinfo, parse_robot_url, self_limiting_move_to)
 from legibot_jax.robot.pepper_sim import PepperSim

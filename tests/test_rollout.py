@@ -1,6 +1,6 @@
 """The JAX closed-loop rollout against the Python loop (`legibot simulate`, deadlines off), on the built-in scenarios.
 
-Both loops run the safety filter (``robot.safety.safe_command``, numpy in the loop, ``jax.numpy`` in the rollout).
+Both loops run the safety filter (``control.safety.safe_command``, numpy in the loop, ``jax.numpy`` in the rollout).
 One compiled rollout per planner config (and one ``steps`` bound for all) serves every case; the Python runs
 share the loop's planner per config. CI runs two restaurant scenes and the head-turn schedule (two compiled
 configs); ``LEGIBOT_ROLLOUT_SCENARIOS=all`` runs every built-in scenario (the README gives that run's deviations).
@@ -20,10 +20,10 @@ import pytest
 import legibot_jax as lj
 from legibot_jax.errors import CapacityError, InputError
 from legibot_jax.evaluation import evaluate_run
-from legibot_jax.robot.sim_base import integrate_twist
-from legibot_jax.robot.controller import clamp_twist, follow
-from legibot_jax.robot.limits import RobotLimits
-from legibot_jax.robot.safety import Obstacles, safe_command
+from legibot_jax.control.kinematics import integrate_twist
+from legibot_jax.control.controller import clamp_twist, follow
+from legibot_jax.control.limits import RobotLimits
+from legibot_jax.control.safety import Obstacles, safe_command
 from legibot_jax.rollout import (RolloutConfig, default_steps, legibility, rollout, rollout_fn, rollout_scene,
                                  trajectory)
 from legibot_jax.scenario import Observer

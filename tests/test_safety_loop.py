@@ -21,9 +21,9 @@ import legibot_jax as lj
 from legibot_jax.errors import InputError
 from legibot_jax.outputs import atomic_path, write_json
 from legibot_jax.robot.sim_base import SimulatedBase
-from legibot_jax.robot.controller import clamp_twist
-from legibot_jax.robot.limits import RobotLimits
-from legibot_jax.robot.safety import Obstacles, clamp_commands, disc_clearance, safe_command
+from legibot_jax.control.controller import clamp_twist
+from legibot_jax.control.limits import RobotLimits
+from legibot_jax.control.safety import Obstacles, clamp_commands, disc_clearance, safe_command
 from legibot_jax.stack.messages import CmdVel
 from legibot_jax.types import PLANNER_MAXIMA, WEIGHT_RANGES, PlannerConfig, make_weights
 

@@ -30,7 +30,8 @@ from pathlib import Path
 #:
 #: * core: the planner (pure JAX on pytrees) and leaf utilities with no internal imports.
 #: * scenario: scenario files and everything defined on a scenario (its obstacles, plots of it).
-#: * stack: the bus, its messages and the production nodes and loop.
+#: * stack: the bus, its messages, the production nodes and loop, and ``control/`` (the trajectory
+#:   controller, the command limits, the base's kinematics and the safety filter they run).
 #: * sim / robot / ros2 / perception: what produces and consumes the stack's messages (the simulator
 #:   and the batched JAX rollout, drives, the ROS 2 bridge, sensors). Perception sits here, beside
 #:   the drives: it turns sensors into stack messages and needs the stack, while the evaluation
@@ -41,7 +42,7 @@ LAYERS = (
     ("core", ("errors", "registry", "types", "geometry", "cost_primitives", "costs", "legibility_objectives",
               "optimize", "planner", "aot", "batching", "maps", "outputs", "tables")),
     ("scenario", ("", "scenario", "scenario_random", "obstacles", "plotting", "plan_once", "fuzz")),
-    ("stack", ("stack",)),
+    ("stack", ("stack", "control")),
     ("sim/robot/ros2/perception", ("sim", "robot", "ros2", "perception", "rollout")),
     ("evaluation", ("evaluation", "sweep")),
     ("commands", ("cli", "argtypes")),

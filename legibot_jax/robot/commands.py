@@ -16,7 +16,7 @@ import sys
 import time
 
 from legibot_jax.errors import InputError
-from legibot_jax.robot.limits import PEPPER_BOUNDS, RobotLimits
+from legibot_jax.control.limits import PEPPER_BOUNDS, RobotLimits
 from legibot_jax.robot.pepper import PepperConnectionError, PepperDrive, parse_robot_url
 from legibot_jax.robot.pepper_sim import PepperSim
 from legibot_jax.ros2.record import BagRecorder  # rosbags itself is imported only when a bag is written

@@ -66,7 +66,7 @@ import numpy as np
 
 from legibot_jax.errors import InputError
 from legibot_jax.geometry import se2_compose
-from legibot_jax.robot.limits import PEPPER_BOUNDS, RobotLimits
+from legibot_jax.control.limits import PEPPER_BOUNDS, RobotLimits
 from legibot_jax.stack.messages import CmdVel, Odom
 
 log = logging.getLogger(__name__)

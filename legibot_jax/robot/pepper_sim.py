@@ -51,7 +51,7 @@ from typing import Any
 
 from legibot_jax.errors import InputError
 from legibot_jax.geometry import wrap_angle
-from legibot_jax.robot.limits import PEPPER_BOUNDS, RobotLimits
+from legibot_jax.control.limits import PEPPER_BOUNDS, RobotLimits
 from legibot_jax.robot.pepper import mask_userinfo
 from legibot_jax.robot.sim_base import SimulatedBase
 from legibot_jax.stack.messages import CmdVel

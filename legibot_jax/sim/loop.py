@@ -8,7 +8,7 @@ robot without importing this package); they are re-exported here for callers of 
 from __future__ import annotations
 
 from legibot_jax.perception.nodes import SyntheticPerception
-from legibot_jax.robot.limits import RobotLimits
+from legibot_jax.control.limits import RobotLimits
 from legibot_jax.robot.sim_base import SimulatedBase
 from legibot_jax.scenario import Scenario
 from legibot_jax.stack.loop import (DeadlineWarning, RunResult, SimClock, WallClock, check_replan_deadline,

@@ -17,10 +17,10 @@ import numpy as np
 
 from legibot_jax.errors import InputError
 from legibot_jax.planner import LegibilityPlanner
-from legibot_jax.robot.controller import TrajectoryController
-from legibot_jax.robot.limits import RobotLimits
+from legibot_jax.control.controller import TrajectoryController
+from legibot_jax.control.limits import RobotLimits
 from legibot_jax.obstacles import PERSON_RADIUS, Obstacles, clearance, scenario_obstacles
-from legibot_jax.robot.safety import SafetyFilter
+from legibot_jax.control.safety import SafetyFilter
 from legibot_jax.scenario import Scenario
 from legibot_jax.stack.nodes import ControllerNode, PlannerNode, WorldNode
 from legibot_jax.stack.bus import Bus
@@ -265,7 +265,7 @@ def run_closed_loop(scenario: Scenario, drive, *, planner: str = "legible", weig
         planner_obj: A compiled planner to reuse.
         on_tick: Called as ``on_tick(t, bus)`` after each control tick.
         controller: The trajectory follower (default gains).
-        safety: Pass every command through the :class:`~legibot_jax.robot.safety.SafetyFilter` (the
+        safety: Pass every command through the :class:`~legibot_jax.control.safety.SafetyFilter` (the
             collision check that is independent of the cost). False only to test the loop's collision count.
         check_deadline: Time warm replans at start-up and warn (:class:`DeadlineWarning`) when they are
             slower than ``deadline`` (default: on with a wall clock, i.e. on a real robot; ``legibot

@@ -12,7 +12,7 @@ import numpy as np
 
 from legibot_jax.optimize import baseline_weights
 from legibot_jax.planner import LegibilityPlanner, plan_to_numpy
-from legibot_jax.robot.controller import TrajectoryController
+from legibot_jax.control.controller import TrajectoryController
 from legibot_jax.scenario import Scenario, make_scene
 from legibot_jax.errors import CapacityError
 from legibot_jax.stack.bus import Bus
@@ -219,7 +219,7 @@ class ControllerNode:
         control_dt: Control period, s.
         hold_time: How long to keep following the last valid plan, s.
         deadline: Latest acceptable planner latency, s.
-        safety: A :class:`~legibot_jax.robot.safety.SafetyFilter` that every command (stops included)
+        safety: A :class:`~legibot_jax.control.safety.SafetyFilter` that every command (stops included)
             passes through before it is published, independent of the planner and its weights; None sends
             the controller's command unfiltered.
     """

@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 
-from legibot_jax.robot.limits import RobotLimits
+from legibot_jax.control.limits import RobotLimits
 from legibot_jax.stack.messages import CmdVel, Odom
 
 

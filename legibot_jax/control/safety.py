@@ -7,7 +7,7 @@ through only if the robot can still **stop without contact** after executing it.
 The check is a short rollout of the drive's own model. Candidate commands are the requested one with
 its linear part scaled by each of ``scales`` (1, 0.75, …, 0). For each candidate the rollout applies it
 for one control step, then brakes as hard as the limits allow (a command of zero clamped by
-:func:`~legibot_jax.robot.controller.clamp_twist` every step, exactly what
+:func:`~legibot_jax.control.controller.clamp_twist` every step, exactly what
 :class:`~legibot_jax.robot.sim_base.SimulatedBase` does with a stop command) until the robot is at rest. The candidate is *safe* when the robot's disc keeps a clearance of at least
 
 .. math:: c_{min} = \min(\text{margin},\; c_0)
@@ -45,8 +45,8 @@ import jax
 import numpy as np
 
 from legibot_jax.obstacles import PERSON_RADIUS, Obstacles, disc_clearance, scenario_obstacles
-from legibot_jax.robot.controller import clamp_twist
-from legibot_jax.robot.sim_base import integrate_twist
+from legibot_jax.control.controller import clamp_twist
+from legibot_jax.control.kinematics import integrate_twist
 
 __all__ = ["PERSON_RADIUS", "SAFETY_MARGIN", "SAFETY_SCALES", "Obstacles", "SafetyFilter", "braking_steps",
            "clamp_commands", "disc_clearance", "integrate", "safe_command", "stopping_rollout"]
@@ -58,14 +58,14 @@ SAFETY_MARGIN = 0.05
 
 
 def clamp_commands(cmd, prev, limits, dt: float, xp=np):
-    """:func:`~legibot_jax.robot.controller.clamp_twist` on a batch: ``(..., 3)`` (vx, vy, ω) → clamped."""
+    """:func:`~legibot_jax.control.controller.clamp_twist` on a batch: ``(..., 3)`` (vx, vy, ω) → clamped."""
     f = np.float64 if xp is np else None
     cmd, prev = xp.broadcast_arrays(xp.asarray(cmd, dtype=f), xp.asarray(prev, dtype=f))
     return xp.moveaxis(clamp_twist(xp.moveaxis(cmd, -1, 0), xp.moveaxis(prev, -1, 0), dt, limits, xp), 0, -1)
 
 
 def integrate(xy, yaw, cmd, dt: float, xp=np):
-    """:func:`~legibot_jax.robot.sim_base.integrate_twist` (the simulated base's integrator) on a batch.
+    """:func:`~legibot_jax.control.kinematics.integrate_twist` (the simulated base's integrator) on a batch.
 
     Args:
         xy: ``(..., 2)``; yaw: ``(...)``; cmd: ``(..., 3)`` robot-frame (vx, vy, ω).
@@ -142,7 +142,7 @@ def safe_command(xy, yaw, cmd, prev, obstacles: Obstacles, radius: float, limits
         prev: The command sent at the previous step (for the acceleration limits).
         obstacles: :class:`Obstacles` at this moment.
         radius: Robot disc radius, m.
-        limits: :class:`~legibot_jax.robot.limits.RobotLimits` of the drive.
+        limits: :class:`~legibot_jax.control.limits.RobotLimits` of the drive.
         dt: Control period, s.
         margin: Clearance to keep, m.
         scales: Candidate scales of the linear velocity, in any order.
