@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 from legibot_jax.errors import CapacityError, InputError
 from legibot_jax.maps import distance_grid, load_map_yaml
-from legibot_jax.types import DEFAULT_WEIGHTS, PlannerConfig, Scene, Weights, make_weights
+from legibot_jax.types import DEFAULT_WEIGHTS, PlannerConfig, Scene, Weights, check_kinematics, make_weights
 
 _TOP_KEYS = {"name", "description", "robot", "goals", "observers", "obstacles", "planner", "people"}
 _ROBOT_KEYS = {"xy", "yaw_deg", "radius", "max_speed", "max_accel", "arrive_distance", "kinematics"}
@@ -602,8 +602,10 @@ def parse_scenario(data: dict, source: str = "<scenario>", base_dir: Path | None
     if "xy" not in r:
         raise p.err("robot.xy", "a list of 2 numbers (required)", "missing")
     kin = r.get("kinematics", "holonomic")
-    if kin not in ("holonomic", "unicycle"):
-        raise p.err("robot.kinematics", '"holonomic" or "unicycle"', kin)
+    try:
+        check_kinematics(kin, "robot.kinematics")
+    except InputError as e:
+        raise p.err(e.field, e.expected, kin) from None
     robot = RobotSpec(
         xy=p.vec(r["xy"], 2, "robot.xy"),
         yaw=math.radians(p.num(r, "yaw_deg", "robot", 0.0)),

@@ -206,6 +206,20 @@ DEFAULT_ITERS = {"adam": (80, 80, 24), "lbfgs": (80, 80, 80), "newton": (20, 20,
 SIM_FORMS = ("default", "paper", "belief")
 #: Values of ``PlannerConfig.observers``: who must read the robot's intent.
 OBSERVER_SETS = ("target", "all")
+#: The base models, one set for the planner (:attr:`PlannerConfig.kinematics`), a scenario's
+#: ``robot.kinematics`` and the command limits (:class:`~legibot_jax.control.limits.RobotLimits`).
+KINEMATICS = ("holonomic", "unicycle")
+
+
+def check_kinematics(value, field: str = "planner.kinematics") -> str:
+    """Return ``value`` if it is one of :data:`KINEMATICS`.
+
+    Raises:
+        InputError: naming ``field``, otherwise.
+    """
+    if value not in KINEMATICS:
+        raise InputError(field, " or ".join(f'"{k}"' for k in KINEMATICS), value)
+    return value
 
 #: Largest accepted value of each size-like :class:`PlannerConfig` field (the README's Limits table),
 #: chosen so that one planner's compile and memory stay modest on a 2-core / 24 GB machine: the
@@ -352,8 +366,7 @@ class PlannerConfig:
         if (not isinstance(self.belief_cap, (int, float)) or isinstance(self.belief_cap, bool)
                 or not 0 < self.belief_cap <= 1):
             raise InputError("planner.belief_cap", "a number in (0, 1]", self.belief_cap)
-        if self.kinematics not in ("holonomic", "unicycle"):
-            raise InputError("planner.kinematics", '"holonomic" or "unicycle"', self.kinematics)
+        check_kinematics(self.kinematics)
         gs = tuple(self.grid_shape)
         if len(gs) != 2 or not all(isinstance(g, int) and g >= 1 for g in gs):
             raise InputError("planner.grid_shape", "two positive integers", self.grid_shape)

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 from legibot_jax.errors import InputError
+from legibot_jax.types import check_kinematics
 
 #: Pepper's hard bounds: name → (default, maximum allowed).
 PEPPER_BOUNDS = {
@@ -44,8 +45,7 @@ class RobotLimits:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.0 < v <= hi):
                 raise InputError(f"limits.{name}", f"a number in (0, {hi}]", v)
-        if self.kinematics not in ("holonomic", "unicycle"):
-            raise InputError("limits.kinematics", '"holonomic" or "unicycle"', self.kinematics)
+        check_kinematics(self.kinematics, "limits.kinematics")
 
     def clamp(self, cmd: tuple[float, float, float], prev: tuple[float, float, float], dt: float
               ) -> tuple[float, float, float]:

@@ -191,9 +191,7 @@ def _cmd_tune(args) -> int:
         _check_out(args.evidence, "--evidence", (".json",))
     refine_points = _positive_int(args.refine_points, "--refine-points")
     refine = "none" if args.no_refine else args.refine
-    mu = _float_arg(args.mu, "--mu")
-    if mu < 0:
-        raise InputError("--mu", "a number ≥ 0", args.mu)
+    mu = _float_arg(args.mu, "--mu")  # its range is checked once, by tune()
     grad_steps = _positive_int(args.gradient_steps, "--gradient-steps")
     kw = _sweep_inputs(args)
     if refine == "gradient" and kw["open_loop"]:

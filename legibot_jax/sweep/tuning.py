@@ -220,6 +220,8 @@ def tune(scenarios, target_legibility: float, lambda_sim=DEFAULT_LAMBDA_SIM, lam
     refine = {True: "grid", False: "none"}.get(refine, refine)
     if refine not in ("grid", "gradient", "none"):
         raise InputError("refine", '"grid", "gradient" or "none"', refine)
+    if isinstance(mu, bool) or not isinstance(mu, (int, float, np.floating)) or not (0 <= mu < math.inf):
+        raise InputError("mu", "a number ≥ 0", mu)  # before the sweep, whatever the refinement
     if refine == "gradient" and names != DEFAULT_AXES:
         raise InputError("refine", '"grid" or "none" for axes other than λ_sim × λ_fov (the closed-loop gradient, '
                          'legibot_jax.rollout.objective, is over λ_sim and λ_fov)', refine)
@@ -285,8 +287,6 @@ def _gradient_ascent(res: SweepResult, i: int, j: int, mu: float, n_steps: int, 
     (:math:`u = g \odot r`, θ += step · r ⊙ u / ‖u‖ with r the grid's ranges, λ ≥ 0); a step that lowers J is
     undone and ``step`` halved. Starts at one grid cell.
     """
-    if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not (0 <= mu < math.inf):
-        raise InputError("mu", "a number ≥ 0", mu)
     if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
         raise InputError("gradient_steps", "a positive integer", n_steps)
     scns = res.scenarios
