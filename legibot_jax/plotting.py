@@ -1,20 +1,19 @@
 """Figures in the style of the paper's Fig. 1: scene, FOV cones, expected paths, legible and baseline paths.
 
-Uses matplotlib's object API with the Agg backend; nothing here is imported by the core.
+Uses matplotlib's object API (a ``Figure`` on its own Agg canvas, never pyplot), so importing it leaves the
+caller's backend alone (inline plots in Jupyter keep working); nothing here is imported by the core.
 """
 
 from __future__ import annotations
 
 import math
 
-import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Wedge
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Circle, Wedge  # noqa: E402
-
-from legibot_jax.outputs import atomic_path  # noqa: E402
+from legibot_jax.outputs import atomic_path
 
 TARGET_COLOUR = "tab:green"
 OTHER_COLOUR = "tab:red"
@@ -80,7 +79,9 @@ def frame_limits(ax, scenario, extra_points=()) -> None:
 
 def plot_plan(scenario, path_out, *, legible, baseline, expected, title: str | None = None) -> None:
     """Write a Fig. 1-style PNG of one planning step (``path_out`` is written atomically)."""
-    fig, ax = plt.subplots(figsize=(6, 7))
+    fig = Figure(figsize=(6, 7))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
     draw_scene(ax, scenario)
     draw_paths(ax, scenario, legible=legible, baseline=baseline, expected=expected)
     ax.plot(*scenario.robot.xy, "s", color="k", ms=9, label="robot")
@@ -90,4 +91,3 @@ def plot_plan(scenario, path_out, *, legible, baseline, expected, title: str | N
     fig.tight_layout()
     with atomic_path(path_out) as tmp:
         fig.savefig(tmp, dpi=110)
-    plt.close(fig)

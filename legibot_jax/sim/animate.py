@@ -4,22 +4,22 @@ from __future__ import annotations
 
 import math
 
-import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.patches import Circle, Wedge
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
-from matplotlib.patches import Circle, Wedge  # noqa: E402
-
-from legibot_jax.outputs import atomic_path  # noqa: E402
-from legibot_jax.plotting import (BASELINE_COLOUR, LEGIBLE_COLOUR, OTHER_COLOUR, TARGET_COLOUR,  # noqa: E402
+from legibot_jax.outputs import atomic_path
+from legibot_jax.plotting import (BASELINE_COLOUR, LEGIBLE_COLOUR, OTHER_COLOUR, TARGET_COLOUR,
                                   draw_scene, frame_limits)
 
 
 def plot_runs(scenario, runs: dict, out_path, title: str | None = None) -> None:
     """Static PNG: the scene with each run's executed trajectory (legible blue, baseline grey)."""
-    fig, ax = plt.subplots(figsize=(5.5, 7))
+    fig = Figure(figsize=(5.5, 7))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
     draw_scene(ax, scenario)
     for name, run in runs.items():
         tr = run.trajectory
@@ -32,7 +32,6 @@ def plot_runs(scenario, runs: dict, out_path, title: str | None = None) -> None:
     fig.tight_layout()
     with atomic_path(out_path) as tmp:
         fig.savefig(tmp, dpi=100)
-    plt.close(fig)
 
 
 def animate_run(run, out_path, *, fps: float = 5.0, sim_rate: float = 2.0, dpi: int = 60,
@@ -54,7 +53,9 @@ def animate_run(run, out_path, *, fps: float = 5.0, sim_rate: float = 2.0, dpi: 
     tr = run.trajectory
     plans = [r for r in run.replans if "path" in r]
     times = np.arange(0.0, tr[-1, 0] + 1e-9, 1.0 / sim_rate)
-    fig, ax = plt.subplots(figsize=(4.6, 5.6))
+    fig = Figure(figsize=(4.6, 5.6))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
     for x1, y1, x2, y2 in scn.segments:
         ax.plot([x1, x2], [y1, y2], color="k", lw=2)
     for x, y, r in scn.circles:
@@ -103,5 +104,4 @@ def animate_run(run, out_path, *, fps: float = 5.0, sim_rate: float = 2.0, dpi: 
     anim = FuncAnimation(fig, draw, frames=list(times) + [times[-1]] * 3, blit=False)
     with atomic_path(out_path) as tmp:
         anim.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
-    plt.close(fig)
     return len(times) + 3
