@@ -21,7 +21,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import matplotlib
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle, Wedge
+from PIL import Image, UnidentifiedImageError
 
 from legibot_jax.argtypes import finite_float, positive_float
 from legibot_jax.errors import InputError
@@ -52,8 +57,6 @@ def load_image(path: str | Path) -> np.ndarray:
     Raises:
         InputError: naming the path, if it is missing or not an image Pillow can decode.
     """
-    from PIL import Image, UnidentifiedImageError
-
     p = Path(path)
     if not p.is_file():
         raise InputError(str(p), "an existing image file", "no such file")
@@ -303,18 +306,14 @@ def render_overlay(rgb: np.ndarray, res: FrameResult, records: list[dict], thres
     down = towards the camera). Right: the base frame seen from above, with the camera's field of
     view, each person's position and a heading arrow.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle, Wedge
-
     h, w = rgb.shape[:2]
     det, m = res.detections, res.measurement
     valid = det.valid(threshold)
-    fig, (ax, top) = plt.subplots(1, 2, figsize=(10.5, 5.2), gridspec_kw={"width_ratios": [w / h, 1.0]})
+    fig = Figure(figsize=(10.5, 5.2))
+    FigureCanvasAgg(fig)
+    ax, top = fig.subplots(1, 2, gridspec_kw={"width_ratios": [w / h, 1.0]})
     ax.imshow(rgb)
-    colours = plt.cm.tab10.colors
+    colours = matplotlib.colormaps["tab10"].colors
     for i in range(len(det)):
         c = colours[i % 10]
         kp = det.keypoints[i]
@@ -390,10 +389,7 @@ def render_overlay(rgb: np.ndarray, res: FrameResult, records: list[dict], thres
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)
-    plt.close(fig)
     # An adaptive 256-colour palette keeps the PNG small (a third of the RGB file) at no visible cost.
-    from PIL import Image
-
     buf.seek(0)
     with Image.open(buf) as im:
         small = im.convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT)
