@@ -215,11 +215,12 @@ def batched_rows(scn, n: int = 256) -> list[dict]:
                                         "(goal ≥ 2,000)"} for k, t in best.items()]
 
 
-def run(quick: bool = False) -> list[dict]:
-    dev = jax.devices()[0].device_kind
-    rows = goals_rows(quick)
+def cold_rows() -> list[dict]:
+    """Fresh processes: the first plan without a cache, then with a warm persistent cache before (tracing and
+    lowering again) and after the exported program (:mod:`legibot_jax.aot`), alternated."""
     import tempfile
 
+    rows = []
     with tempfile.TemporaryDirectory() as cache:
         imp, first = _cold(None)
         rows.append({"benchmark": "cold first plan (no cache)", "value": first, "unit": "s",
@@ -233,6 +234,13 @@ def run(quick: bool = False) -> list[dict]:
         for e, label in ((False, "before: trace + lower + cache fetch"), (True, "after: exported program (aot)")):
             rows.append({"benchmark": f"first plan, persistent cache warm, {label}", "value": float(np.median(second[e])),
                          "unit": "s", "note": "what a second CLI run pays (median of 3, alternated; goal ≤ 0.5 s)"})
+    return rows
+
+
+def run(quick: bool = False) -> list[dict]:
+    dev = jax.devices()[0].device_kind
+    rows = goals_rows(quick)
+    rows += cold_rows()
     scn = lj.load_scenario("restaurant-s1-target0")
     for w in (20, 40):
         cfg = scn.config.replace(horizon=w)
@@ -261,4 +269,4 @@ if __name__ == "__main__":
     ap.add_argument("--goals-only", action="store_true", help="only issue 11's goals rows")
     ap.add_argument("--quick", action="store_true", help="fewer rounds and variants")
     a = ap.parse_args()
-    print(markdown(goals_rows(a.quick) if a.goals_only else run(a.quick)))
+    print(markdown(goals_rows(a.quick) + cold_rows() if a.goals_only else run(a.quick)))
