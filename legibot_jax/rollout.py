@@ -11,7 +11,9 @@ ground-truth perception and no wall-clock deadline:
   (:func:`~legibot_jax.optimize.plan_step`, warm-started from the last valid plan shifted by the time
   since it was made) on the scene the planner node would build: static tables and walls, the observers
   that do not sit at a table and the walking people as discs of ``person_radius`` (people predicted at
-  their current velocity), O* with its head heading at that time;
+  their current velocity), O* with its head heading at that time; its circle capacity is the rollout's
+  ``circle_slots`` (4: lone observers and walker slots; tables live in the distance grid), not the loop's
+  ``planner.max_circles`` (16): empty slots add nothing to the costs but cost time in every iteration;
 * the trajectory controller (:func:`~legibot_jax.control.controller.follow`, the same array-generic
   function the Python controller calls) turns the plan into a twist, the base clamps it to its limits
   (:func:`~legibot_jax.control.controller.clamp_twist`) and integrates it exactly

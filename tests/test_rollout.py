@@ -111,8 +111,9 @@ def test_rollout_matches_the_python_loop(setup, name):
     L_hard, L_soft = legibility(rs, res)
     assert float(L_hard) == pytest.approx(ev_j["L_hard"], abs=1e-6)
     assert float(L_soft) == pytest.approx(ev_j["L_soft"], abs=1e-3)  # float32; partial ends on the sample grid
-    # clearance and collisions as the loop counts them, on the rollout's own trajectory
-    clear = np.array([clearance_at(scn, row[1:3], row[0]) for row in tj])
+    # clearance and collisions as the loop's collision check counts them (observers' bodies included, as the
+    # rollout's clearance does), on the rollout's own trajectory
+    clear = np.array([clearance_at(scn, row[1:3], row[0], observers=True) for row in tj])
     assert float(res.min_clearance) == pytest.approx(clear.min(), abs=1e-3)
     assert int(res.collisions) == int(np.sum(clear < 0)) == run.collisions
     assert int(res.failed_plans) == 0
