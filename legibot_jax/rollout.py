@@ -646,18 +646,40 @@ def _check_steps(steps) -> int:
     return int(steps)
 
 
+#: Rollouts vmapped together inside a batch (:func:`rollout_fn`): larger batches run as a ``lax.map`` over chunks.
+ROLLOUT_CHUNK = 8
+
+
 @lru_cache(maxsize=16)
-def rollout_fn(config: RolloutConfig, steps: int, batched: bool = False, devices: tuple = ()):
+def rollout_fn(config: RolloutConfig, steps: int, batched: bool = False, devices: tuple = (),
+               chunk: int | None = ROLLOUT_CHUNK):
     """The jitted ``(rollout_scene, weights) -> RolloutResult``, compiled once per (config, steps).
 
     With ``batched`` both arguments carry a leading batch axis (``vmap``); with more than one device
-    the batch is split with the sweep's ``shard_map`` (:func:`legibot_jax.sweep.shard_batch`).
+    the batch is split with the sweep's ``shard_map`` (:func:`legibot_jax.batching.shard_batch`). Each
+    device's batch runs in chunks of ``chunk`` vmapped rollouts (``lax.map(..., batch_size=chunk)``; None:
+    one vmap over the whole batch): a vmapped loop runs until its slowest rollout has ended, so a chunk's
+    finished rollouts idle for less time, and its arrays stay in cache (on the 2-core CPU, batch 64 runs at
+    batch 8's rate instead of about 20 % below it).
     """
     steps = _check_steps(steps)
+    if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1):
+        raise InputError("chunk", "None or a positive number of rollouts", chunk)
     f = lambda rs, w: _run(rs, w, config, steps)  # noqa: E731
     if not batched:
         return jax.jit(f)
-    return shard_batch(jax.vmap(f), devices)
+    vf = jax.vmap(f)
+
+    def chunked(rs, w):
+        b = jax.tree_util.tree_leaves(w)[0].shape[0]
+        if chunk is None or b <= chunk or b % chunk:
+            return vf(rs, w)
+        n = b // chunk
+        split = lambda a: a.reshape((n, chunk) + a.shape[1:])  # noqa: E731  (explicit: some leaves are empty)
+        out = jax.lax.map(lambda a: vf(*a), jax.tree_util.tree_map(split, (rs, w)))
+        return jax.tree_util.tree_map(lambda a: a.reshape((b,) + a.shape[2:]), out)
+
+    return shard_batch(chunked, devices)
 
 
 def rollout(scene, weights: Weights, config: RolloutConfig, steps: int | None = None) -> RolloutResult:

@@ -318,3 +318,27 @@ def test_fewer_circle_slots_plan_the_same():
     with pytest.raises(InputError) as e:
         RolloutConfig(scn.config, circle_slots=1)  # fewer than max_people = 2
     assert e.value.field == "rollout.circle_slots"
+
+
+def test_a_chunked_batch_is_the_batch_of_its_rollouts():
+    """``rollout_fn(..., chunk=2)`` runs a batch of 6 as three vmapped chunks: every rollout keeps its own
+    weights and scene, in order (each rollout ends at its own tick, as one run alone does)."""
+    from legibot_jax.rollout import stack
+
+    scn = lj.load_scenario("toy-two-goals")
+    pc = scn.config.replace(horizon=4, task_iters=6, legible_iters=6, warm_iters=6, n_starts=1)
+    cfg = RolloutConfig(pc)
+    rs = rollout_scene(scn, cfg, max_time=1.0)
+    lams = [0.0, 5.0, 10.0, 20.0, 40.0, 80.0]
+    ws = [scn.weights._replace(lambda_sim=jnp.float32(v)) for v in lams]
+    short = rollout_scene(scn, cfg, max_time=0.5)  # a rollout that ends first, in the middle chunk
+    scenes = [rs, rs, short, rs, rs, rs]
+    chunked = jax.device_get(rollout_fn(cfg, 24, True, (), 2)(stack(scenes), stack(ws)))
+    whole = jax.device_get(rollout_fn(cfg, 24, True, (), None)(stack(scenes), stack(ws)))
+    assert [int(n) for n in chunked.n_rows] == [int(n) for n in whole.n_rows] == [21, 21, 11, 21, 21, 21]
+    np.testing.assert_allclose(chunked.trajectory, whole.trajectory, atol=1e-4)
+    ends = np.asarray(chunked.trajectory)[:, -1, 1:3]
+    assert len({tuple(np.round(e, 4)) for e in ends}) >= 5  # the λ reached their own rollouts
+    with pytest.raises(InputError) as e:
+        rollout_fn(cfg, 24, True, (), 0)
+    assert e.value.field == "chunk"
