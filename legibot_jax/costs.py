@@ -214,8 +214,9 @@ def default_sim(path, scene, weights, ctx, config, exact=False):
 
     .. math::
 
-        C_{Sim} = s \sum_t g_t w_t \frac{1}{N}\sum_{G \ne G^*} k_G\, h_G(q_t)
-                  \Big[v(q_t)\big([\cos_{G,t}]_+ + 1 - \cos_{G^*,t}\big) + 3\,(1 - v(q_t))\Big]
+        C_{Sim} = s \sum_t g_t w_t \frac{1}{N}\sum_{G \ne G^*} k_G
+                  \Big[v(q_t)\, h_G(q_t)\big([\cos_{G,t}]_+ + 1 - \cos_{G^*,t}\big)
+                  + 3\, h_G(q_t)\,(1 - v(q_t))\Big]
 
     where :math:`\cos_{G,t} = \cos(\dot\xi_t, e_{G,t})` against the direction :math:`e_{G,t}` the
     observer expects toward G. With ``config.sim_reference == "goal"`` (default) that is the straight
@@ -242,7 +243,13 @@ def default_sim(path, scene, weights, ctx, config, exact=False):
     * :math:`[\cos]_+` for unintended goals: moving *away* from them earns nothing (otherwise the
       robot orbits outside the arrival radius to collect reward);
     * motion the target observer cannot see (v = 0) gets the worst penalty, 3h: hiding from the
-      observer is never cheaper than moving legibly in view.
+      observer is never cheaper than moving legibly in view. Taken along the path, :math:`3h_G(q_t)` is
+      a potential that pushes the robot away from the unintended tables relative to G* wherever O* cannot
+      see it. Where the target diner faces away from the whole approach and the other tables lie between
+      the start and G*, it can park the robot in a corner. ``config.unseen_h = "start"`` takes
+      :math:`h_G(q_0)` at the robot's position instead, a constant of the plan: on random restaurants it
+      raised arrival from 86 % to 94 % (seed range 2000) and from 92 % to 96 % (seed 1000), but it is not
+      the default (README, "Generalisation").
 
     Steps are also weighted by :func:`early_weights` (``weights.sim_early``).
 
@@ -280,8 +287,14 @@ def default_sim(path, scene, weights, ctx, config, exact=False):
     k = jnp.where(other, jax.nn.sigmoid((weights.sim_confident - confident) / CONFIDENCE_SCALE), 0.0)
     cos = cosine(v[None], ve)  # (G, T)
     seen = _hinge(cos, exact, eps=0.05) + 1.0 - cos[scene.target][None]  # (G, T), in [0, 3]
-    pair = vis[None] * seen + (1.0 - vis[None]) * 3.0
-    step = jnp.sum(k[:, None] * h * pair, axis=0) / n_other  # (T,)
+    if config.unseen_h == "start":  # 3 h(q_0) for unseen motion: a constant of the plan (see the docstring)
+        d0_star = safe_norm(scene.robot_xy - scene.goals[scene.target])
+        d0_g = safe_norm(scene.robot_xy[None] - scene.goals)  # (G,)
+        h_unseen = jnp.minimum(d0_star / jnp.sqrt(d0_g * d0_g + config.h_floor ** 2), H_MAX)[:, None]  # (G, 1)
+    else:
+        h_unseen = h
+    pair = vis[None] * h * seen + (1.0 - vis[None]) * 3.0 * h_unseen  # (G, T)
+    step = jnp.sum(k[:, None] * pair, axis=0) / n_other  # (T,)
     if config.observers == "all":
         mine = diner_goals(scene)  # (O,)
         own = (mine[:, None] == jnp.arange(scene.goals.shape[0])[None]) & other[None]  # (O, G)

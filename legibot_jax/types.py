@@ -272,6 +272,10 @@ class PlannerConfig:
         sim_reference: Direction C_Sim compares the robot's velocity with: "goal" (default: the straight
             line from each waypoint to each goal, what the textbook observer expects from there) or
             "path" (the paper's time-aligned expected-path velocities, predicted from the robot's position).
+        unseen_h: Where the default C_Sim takes h for motion the target observer cannot see (its 3h
+            penalty): "path" (default: at each waypoint, h(q_t)) or "start" (at the robot's position,
+            h(q_0), a constant of the plan, so hiding still costs the most but no longer steers the robot
+            away from the unintended tables; README, "Generalisation").
         sim_form: Which C_Sim the planner optimises (:mod:`legibot_jax.legibility_objectives`): "default"
             (:func:`legibot_jax.costs.sim_cost`, the paper's Eq. 2/7 with this project's departures), "paper"
             (Eq. 2/3/7 literally, with Eq. 6's C_FOV) or "belief" (the FOV-gated observer's own belief).
@@ -309,6 +313,7 @@ class PlannerConfig:
     vis_sharpness: float = 80.0
     h_floor: float = 0.3
     sim_reference: str = "goal"
+    unseen_h: str = "path"
     sim_form: str = "default"
     observers: str = "target"
     belief_scale: float = 4.0
@@ -353,6 +358,8 @@ class PlannerConfig:
             raise InputError("planner.horizon", "an integer ≥ 3", self.horizon)
         if self.sim_reference not in ("goal", "path"):
             raise InputError("planner.sim_reference", '"goal" or "path"', self.sim_reference)
+        if self.unseen_h not in ("path", "start"):
+            raise InputError("planner.unseen_h", '"path" or "start"', self.unseen_h)
         if self.sim_form not in SIM_FORMS:
             raise InputError("planner.sim_form", " or ".join(f'"{f}"' for f in SIM_FORMS), self.sim_form)
         if self.observers not in OBSERVER_SETS:

@@ -345,3 +345,39 @@ def test_closed_loop_planner_sees_every_seated_diner_only_with_observers_all():
     bus.publish("/odom", Odom(0.0, small.robot.xy.copy(), small.robot.yaw, np.zeros(2), 0.0))
     with pytest.raises(lj.CapacityError, match="observers"):
         node.scene_at(0.0)
+
+
+def test_unseen_h_start_prices_unseen_motion_without_steering_it():
+    """``unseen_h = "start"``: motion O* cannot see costs 3 h(q_0), a constant of the plan, so where O* sees
+    nothing the sim term no longer pushes the waypoints away from the unintended tables; in view nothing changes."""
+    import jax
+    import jax.numpy as jnp
+
+    import legibot_jax as lj
+    from legibot_jax import costs
+    from legibot_jax.errors import InputError
+
+    base = lj.PlannerConfig(horizon=6, max_goals=3, max_observers=2, max_circles=3, max_segments=2,
+                            grid_shape=(240, 240))
+    goals = [(0.0, 4.0), (1.5, 4.0), (-1.5, 4.0)]
+    weights = lj.make_weights()
+    path = jnp.stack([jnp.linspace(0.0, 0.3, 7), jnp.linspace(0.0, 2.4, 7)], axis=1)
+    ctx = costs.CostContext(jnp.asarray(goals[0]), jnp.stack([path] * 3))
+
+    def grad_and_value(unseen_h, heading):
+        cfg = base.replace(unseen_h=unseen_h)
+        scene = lj.make_scene(cfg, goals=goals, target=0, robot_xy=(0.0, 0.0),
+                              observers=[(0.0, 4.6, heading, np.deg2rad(120.0))])
+        f = lambda p: costs.sim_cost(p, scene, weights, ctx, cfg)  # noqa: E731
+        return jax.grad(f)(path), f(path)
+
+    away = np.pi / 2  # O* at the target's table looks away from the whole approach
+    g_path, v_path = grad_and_value("path", away)
+    g_start, v_start = grad_and_value("start", away)
+    assert float(jnp.abs(g_start[1:]).max()) < 0.1 * float(jnp.abs(g_path[1:]).max())  # what is left: the view's edge
+    assert float(v_start) > 0.0 and np.isfinite(float(v_path))
+    facing = -np.pi / 2  # O* faces the robot: every step is in view and both forms agree
+    for a, b in zip(grad_and_value("path", facing), grad_and_value("start", facing)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-3, atol=1e-4)
+    with pytest.raises(InputError, match="planner.unseen_h"):
+        base.replace(unseen_h="goal")
