@@ -31,6 +31,7 @@ from pathlib import Path
 import jax
 
 from legibot_jax import registry
+from legibot_jax.optimize import plan_step as traced_step
 from legibot_jax.types import Plan, PlannerConfig
 
 _DIR: Path | None = None
@@ -110,8 +111,6 @@ def _plan_tree(cost_names) -> jax.tree_util.PyTreeDef:
 
 def _export(config: PlannerConfig, in_tree, leaves, path: Path):
     """Trace and export ``plan_step`` for ``leaves``, write it to ``path`` (atomically); return (exported, names)."""
-    from legibot_jax.optimize import plan_step as traced_step
-
     names: list[str] = []
 
     def flat(*lv):
