@@ -307,7 +307,7 @@ def test_tune_gradient_refinement_ascends_through_the_rollout(res, cfg):
 def test_tune_picks_the_least_overhead_feasible_grid_point(res):
     target = float(np.median(res.legibility_soft.min(axis=0)))
     assert res.arrived.all() and not res.collisions.any()  # so feasibility is the legibility target alone
-    choice = tune(NAMES, target, mode="soft", coarse=res, refine=False)
+    choice = tune(NAMES, target, mode="soft", coarse=res, refine=False, neighbourhood=0)
     feas = res.legibility_soft.min(axis=0) >= target
     mean_oh = res.overhead.mean(axis=0)
     best = mean_oh[feas].min()
@@ -342,3 +342,26 @@ def test_tune_rejects_bad_targets(res):
             tune(NAMES, bad, coarse=res)
     with pytest.raises(InputError):
         tune(NAMES, 0.5, mode="median", coarse=res)
+
+
+def test_choose_prefers_a_point_inside_a_feasible_region_to_an_isolated_one():
+    from types import SimpleNamespace
+
+    from legibot_jax.sweep.tuning import choose
+
+    L = np.zeros((1, 5, 5))
+    L[0, 1:4, 1:4] = 1.0  # a feasible 3 × 3 block: only its centre has every neighbour feasible
+    L[0, 0, 4] = 1.0  # an isolated feasible point, the cheapest of all
+    oh = np.full((1, 5, 5), 0.2)
+    oh[0, 0, 4], oh[0, 2, 2] = 0.01, 0.1
+    res = SimpleNamespace(score=lambda mode: L, legibility_soft=L, overhead=oh, closed_loop=False,
+                          values=(np.arange(5.0), np.arange(5.0)))
+    alone = choose(res, 0.9, "hard", neighbourhood=0)
+    assert (alone.i, alone.j, alone.robust, alone.n_feasible) == (0, 4, False, 10)
+    inner = choose(res, 0.9, "hard")  # the default: the 3 × 3 neighbourhood must be feasible too
+    assert (inner.i, inner.j, inner.robust, inner.n_feasible) == (2, 2, True, 10)
+    L[0, 2, 3] = 0.0  # no point has a feasible neighbourhood any more: the plain rule again
+    fallback = choose(res, 0.9, "hard")
+    assert (fallback.i, fallback.j, fallback.robust) == (0, 4, False)
+    with pytest.raises(InputError):
+        choose(res, 0.9, "hard", neighbourhood=-1)

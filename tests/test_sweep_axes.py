@@ -94,7 +94,7 @@ def test_tune_refuses_other_axes(res):
 
 def test_tune_over_a_task_weight_chooses_it_and_writes_its_key(res):
     target = float(np.median(res.legibility_soft.min(axis=0)))
-    choice = tune([NAME], target, mode="soft", axes=AXES, coarse=res, refine=False)
+    choice = tune([NAME], target, mode="soft", axes=AXES, coarse=res, refine=False, neighbourhood=0)
     assert choice.axes == ("lambda_sim", "preferred_speed") and set(choice.choice) == set(AXES)
     feas = res.legibility_soft.min(axis=0) >= target
     i = AXES["lambda_sim"].index(choice.lambda_sim)

@@ -17,7 +17,7 @@ import sys
 
 import jax
 
-from legibot_jax.argtypes import add_objective_args, assignment, positive_int, with_objective_args
+from legibot_jax.argtypes import add_objective_args, assignment, non_negative_int, positive_int, with_objective_args
 from legibot_jax.batching import DEFAULT_BATCH, resolve_devices
 from legibot_jax.errors import InputError
 from legibot_jax.outputs import atomic_path, write_json
@@ -26,7 +26,8 @@ from legibot_jax.scenario import load_scenario
 from legibot_jax.sweep.grid import common_config, sweep
 from legibot_jax.sweep.plot import plot_sweep
 from legibot_jax.sweep.ranges import DEFAULT_AXES, DEFAULT_GRIDS, parse_axes, parse_range, short_name
-from legibot_jax.sweep.tuning import DEFAULT_GRADIENT_STEPS, DEFAULT_MU, DEFAULT_REFINE_POINTS, tune
+from legibot_jax.sweep.tuning import (DEFAULT_GRADIENT_STEPS, DEFAULT_MU, DEFAULT_NEIGHBOURHOOD, DEFAULT_REFINE_POINTS,
+                                      tune)
 
 
 def _float_arg(text: str, field: str) -> float:
@@ -201,7 +202,7 @@ def _cmd_tune(args) -> int:
         raise InputError("--refine", f'"grid" or "none" with --axis (the closed-loop gradient is over '
                          f'{" and ".join(map(short_name, DEFAULT_AXES))})', "gradient")
     res = tune(kw.pop("scenarios"), target, mode=args.mode, refine=refine, refine_points=refine_points or DEFAULT_REFINE_POINTS,
-               mu=mu, gradient_steps=grad_steps or DEFAULT_GRADIENT_STEPS, **kw)
+               mu=mu, gradient_steps=grad_steps or DEFAULT_GRADIENT_STEPS, neighbourhood=args.neighbourhood, **kw)
     if args.evidence:
         write_json(args.evidence, {"choice": res.to_dict(), "sweeps": [s.to_dict() for s in res.sweeps]})
     for name, p in res.per_scenario.items():
@@ -270,6 +271,9 @@ def register(subparsers) -> None:
     p.add_argument("--gradient-steps", default=None, metavar="N",
                    help=f"--refine gradient: ascent steps (default {DEFAULT_GRADIENT_STEPS})")
     p.add_argument("--no-refine", action="store_true", help="same as --refine none")
+    p.add_argument("--neighbourhood", type=non_negative_int, default=DEFAULT_NEIGHBOURHOOD, metavar="N",
+                   help="the target must also hold on the grid points within N cells of the choice, where any "
+                        f"such point exists (0: the point alone; default {DEFAULT_NEIGHBOURHOOD})")
     p.add_argument("--refine-points", default=None, metavar="N",
                    help=f"points per axis of the refinement (default {DEFAULT_REFINE_POINTS})")
     p.set_defaults(func=_cmd_tune)

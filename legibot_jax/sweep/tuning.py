@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
+from scipy.ndimage import binary_erosion
 
 from legibot_jax.errors import InputError
 from legibot_jax.rollout import RolloutConfig, default_steps, objective_grad_fn, rollout_scene, stack
@@ -141,16 +142,34 @@ class Choice(NamedTuple):
     min_legibility: float
     mean_overhead: float | None
     n_feasible: int
+    robust: bool = False
 
 
-def choose(res: SweepResult, target: float, mode: str) -> Choice:
+#: Default ``neighbourhood`` of :func:`choose` / :func:`tune`: the target must hold on the 3 × 3 grid points
+#: around the choice, not only on the point itself.
+DEFAULT_NEIGHBOURHOOD = 1
+
+
+def _check_neighbourhood(n) -> None:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise InputError("neighbourhood", "an integer ≥ 0", n)
+
+
+def choose(res: SweepResult, target: float, mode: str, neighbourhood: int = DEFAULT_NEIGHBOURHOOD) -> Choice:
     """The best grid point ``(i, j)`` of one sweep.
 
     Feasible points have legibility ≥ ``target`` on every scenario (closed loop: and every run arrives
     without a collision); the best of them has the smallest mean detour overhead (ties: the smaller sum of
     the two axes' values, then the smaller index). Without a feasible point: the most legible point
     (ties: the higher soft L, then the smaller overhead, then the smaller sum).
+
+    With ``neighbourhood`` n ≥ 1, the best is taken among the *robust* feasible points when there are any:
+    those whose (2n+1) × (2n+1) neighbours on the grid are all feasible too (the grid's edge counts as
+    feasible). A closed-loop L_hard can flip between 1 and 0.45 on a partial P(G*) that sits within 0.001
+    of the 0.55 margin, so an isolated feasible point may meet the target by rounding alone and miss it in
+    ``legibot simulate``; a point inside a feasible region does not. ``Choice.robust`` says which rule chose.
     """
+    _check_neighbourhood(neighbourhood)
     L = res.score(mode)
     minL = L.min(axis=0)
     oh = nanmean0(res.overhead)
@@ -160,21 +179,27 @@ def choose(res: SweepResult, target: float, mode: str) -> Choice:
     if res.closed_loop:  # a run that does not arrive, or touches anything, never qualifies
         feas &= res.arrived.all(axis=0) & (res.collisions.sum(axis=0) == 0)
     n_feas = int(feas.sum())
+    robust = False
     if n_feas:
-        key = np.where(feas, np.nan_to_num(oh, nan=np.inf), np.inf)
+        pick = feas
+        if neighbourhood > 0:
+            inner = binary_erosion(feas, structure=np.ones((2 * neighbourhood + 1,) * 2, bool), border_value=1)
+            if inner.any():
+                pick, robust = inner, True
+        key = np.where(pick, np.nan_to_num(oh, nan=np.inf), np.inf)
         cand = np.argwhere(key == key.min())
         i, j = min(map(tuple, cand), key=lambda ij: (value_sum[ij], ij))
     else:  # the most legible point (ties: the higher soft L, then the cheaper)
         soft = res.legibility_soft.min(axis=0)
         cand = np.argwhere(minL == minL.max())
         i, j = min(map(tuple, cand), key=lambda ij: (-soft[ij], np.nan_to_num(oh[ij], nan=np.inf), value_sum[ij]))
-    return Choice(bool(n_feas), int(i), int(j), float(minL[i, j]), num(oh[i, j]), n_feas)
+    return Choice(bool(n_feas), int(i), int(j), float(minL[i, j]), num(oh[i, j]), n_feas, robust)
 
 
 def tune(scenarios, target_legibility: float, lambda_sim=DEFAULT_LAMBDA_SIM, lambda_fov=DEFAULT_LAMBDA_FOV, *,
          axes: dict | None = None, mode: str = "hard", refine="grid", refine_points: int = DEFAULT_REFINE_POINTS,
          coarse: SweepResult | None = None, mu: float = DEFAULT_MU, gradient_steps: int = DEFAULT_GRADIENT_STEPS,
-         **sweep_kw) -> TuneResult:
+         neighbourhood: int = DEFAULT_NEIGHBOURHOOD, **sweep_kw) -> TuneResult:
     r"""The two weights with the smallest mean detour overhead whose legibility meets the target on every scenario.
 
     A coarse :func:`~legibot_jax.sweep.sweep` over the grid picks the best grid point (:func:`choose`).
@@ -196,6 +221,8 @@ def tune(scenarios, target_legibility: float, lambda_sim=DEFAULT_LAMBDA_SIM, lam
             target the grid missed); ``"none"`` (or False): the grid point.
         refine_points: Points per axis of the grid refinement.
         mu: Weight of the detour overhead in the gradient objective.
+        neighbourhood: The target must also hold on the grid points within this many cells of the choice,
+            where any such point exists (:func:`choose`; 0: the point alone).
         gradient_steps: Ascent steps (each one closed-loop rollout per scenario with two tangents).
         coarse: A ready coarse sweep to reuse (its grid and scenarios are used).
         **sweep_kw: Passed to :func:`~legibot_jax.sweep.sweep` (config, weights, beta, batch_size, devices,
@@ -222,6 +249,7 @@ def tune(scenarios, target_legibility: float, lambda_sim=DEFAULT_LAMBDA_SIM, lam
         raise InputError("refine", '"grid", "gradient" or "none"', refine)
     if isinstance(mu, bool) or not isinstance(mu, (int, float, np.floating)) or not (0 <= mu < math.inf):
         raise InputError("mu", "a number ≥ 0", mu)  # before the sweep, whatever the refinement
+    _check_neighbourhood(neighbourhood)
     if refine == "gradient" and names != DEFAULT_AXES:
         raise InputError("refine", '"grid" or "none" for axes other than λ_sim × λ_fov (the closed-loop gradient, '
                          'legibot_jax.rollout.objective, is over λ_sim and λ_fov)', refine)
@@ -233,7 +261,7 @@ def tune(scenarios, target_legibility: float, lambda_sim=DEFAULT_LAMBDA_SIM, lam
     else:
         res = sweep(scenarios, axes=axes, **sweep_kw)
     sweeps = [res]
-    c = choose(res, target, mode)
+    c = choose(res, target, mode, neighbourhood)
     feas, minL, oh, n_feas = c.feasible, c.min_legibility, c.mean_overhead, c.n_feasible
     best = (res, c.i, c.j)
     refinement = None
@@ -251,7 +279,7 @@ def tune(scenarios, target_legibility: float, lambda_sim=DEFAULT_LAMBDA_SIM, lam
         fine = sweep(res.scenarios, axes={res.axes[0]: around(res.values[0], c.i),
                                           res.axes[1]: around(res.values[1], c.j)}, **kw)
         sweeps.append(fine)
-        f = choose(fine, target, mode)
+        f = choose(fine, target, mode, neighbourhood)
         if f.feasible and (oh is None or (f.mean_overhead is not None and f.mean_overhead < oh - 1e-12)):
             best, minL, oh = (fine, f.i, f.j), f.min_legibility, f.mean_overhead
     elif refine == "gradient":
@@ -261,7 +289,7 @@ def tune(scenarios, target_legibility: float, lambda_sim=DEFAULT_LAMBDA_SIM, lam
         trail, theta = _gradient_ascent(res, c.i, c.j, mu, gradient_steps, kw)
         fine = sweep(res.scenarios, axes={res.axes[0]: [theta[0]], res.axes[1]: [theta[1]]}, **kw)
         sweeps.append(fine)
-        f = choose(fine, target, mode)
+        f = choose(fine, target, mode, neighbourhood)
         J_grid = trail[0]["J"]
         kept = f.feasible and (not feas or max(t["J"] for t in trail) > J_grid + 1e-9)
         if kept:
