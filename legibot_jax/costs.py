@@ -290,11 +290,12 @@ def default_sim(path, scene, weights, ctx, config, exact=False):
     if config.unseen_h == "start":  # 3 h(q_0) for unseen motion: a constant of the plan (see the docstring)
         d0_star = safe_norm(scene.robot_xy - scene.goals[scene.target])
         d0_g = safe_norm(scene.robot_xy[None] - scene.goals)  # (G,)
-        h_unseen = jnp.minimum(d0_star / jnp.sqrt(d0_g * d0_g + config.h_floor ** 2), H_MAX)[:, None]  # (G, 1)
-    else:
-        h_unseen = h
-    pair = vis[None] * h * seen + (1.0 - vis[None]) * 3.0 * h_unseen  # (G, T)
-    step = jnp.sum(k[:, None] * pair, axis=0) / n_other  # (T,)
+        h0 = jnp.minimum(d0_star / jnp.sqrt(d0_g * d0_g + config.h_floor ** 2), H_MAX)[:, None]  # (G, 1)
+        pair = vis[None] * h * seen + (1.0 - vis[None]) * 3.0 * h0  # (G, T)
+        step = jnp.sum(k[:, None] * pair, axis=0) / n_other  # (T,)
+    else:  # the same value as h·(v·seen + 3(1 − v)), written in this order: the closed loop amplifies rounding
+        pair = vis[None] * seen + (1.0 - vis[None]) * 3.0
+        step = jnp.sum(k[:, None] * h * pair, axis=0) / n_other  # (T,)
     if config.observers == "all":
         mine = diner_goals(scene)  # (O,)
         own = (mine[:, None] == jnp.arange(scene.goals.shape[0])[None]) & other[None]  # (O, G)
