@@ -60,10 +60,15 @@ def test_a_new_move_to_replaces_the_one_in_progress(robot):
     at_second = sim.state()
     second = motion.moveTo(0.0, 0.1, 0.0, FAST, _async=True)  # relative to the pose at this call
     assert first.value(2000) is False  # the first one was interrupted
+    # what the simulator took for "the pose at this call" + (0, 0.1), once it has taken the second call
+    assert wait_for(lambda: sim.state()["goal"] not in (None, at_second["goal"]), 2.0)
+    goal = sim.state()["goal"]
     assert second.value(10000) is True
     st = sim.state()
     c, s = math.cos(at_second["yaw"]), math.sin(at_second["yaw"])
-    np.testing.assert_allclose(st["xy"], at_second["xy"] + [-s * 0.1, c * 0.1], atol=2 * MOVE_TO_TOLERANCE[0])
+    # the robot moves (≤ 0.55 m/s) between the state read and the call's arrival: a few cm at most
+    np.testing.assert_allclose(goal[:2], at_second["xy"] + [-s * 0.1, c * 0.1], atol=0.03)
+    np.testing.assert_allclose(st["xy"], goal[:2], atol=2 * MOVE_TO_TOLERANCE[0])  # and it ends there
     assert st["xy"][1] - (-1.0) < 0.6  # nowhere near the first goal, 1 m ahead
 
 
