@@ -60,6 +60,7 @@ from legibot_jax.control.limits import RobotLimits
 from legibot_jax.control.safety import (PERSON_RADIUS, SAFETY_MARGIN, SAFETY_SCALES, Obstacles, disc_clearance,
                                     safe_command)
 from legibot_jax.scenario import Scenario, make_scene
+from legibot_jax.stack.nodes import SEATED_DISTANCE, seated, watching_observers
 from legibot_jax.types import PlannerConfig, Scene, Status, Weights
 
 _CTRL = TrajectoryController(RobotLimits())
@@ -207,6 +208,10 @@ class RolloutScene(NamedTuple):
         max_time: ``()`` the run times out at this time, s.
         safety_radius: ``()`` radius of every person (observers and walkers) for the safety filter, m: the
             Python filter's ``max(0.3, people's radii)``.
+        map_sdf: ``(H, W)`` the scenario's own map grid (``Scenario.grid``: signed distance, m), for clearance
+            and the safety filter as the Python loop reads it; a 2 × 2 grid of :data:`NO_MAP` without a map.
+        map_origin: ``(2,)`` world xy of the map grid's cell (0, 0) centre.
+        map_resolution: ``()`` its cell size, m.
     """
 
     scene: Scene
@@ -225,6 +230,13 @@ class RolloutScene(NamedTuple):
     has_observer: jax.Array
     max_time: jax.Array
     safety_radius: jax.Array
+    map_sdf: jax.Array
+    map_origin: jax.Array
+    map_resolution: jax.Array
+
+
+#: Distance every cell of the placeholder map grid reads in a scenario without a map, m (never the minimum).
+NO_MAP = 1e6
 
 
 class RolloutResult(NamedTuple):
@@ -236,9 +248,11 @@ class RolloutResult(NamedTuple):
         n_rows: ``()`` int32 number of valid rows.
         arrived: ``()`` bool, the run ended within ``arrive_distance`` of G*.
         time: ``()`` time of the last row, s.
-        min_clearance: ``()`` smallest clearance of the robot's disc to tables, walls and people, m
-            (``inf`` without obstacles).
-        collisions: ``()`` int32 control ticks with negative clearance.
+        min_clearance: ``()`` smallest clearance of the robot's disc to the obstacles (the scenario's circles,
+            walls and map grid, and the walking people; seated observers aside), m: the quantity ``run.json``
+            reports (:mod:`legibot_jax.obstacles`). ``inf`` without obstacles.
+        collisions: ``()`` int32 control ticks at which the robot's disc overlaps an obstacle or a seated
+            observer's body (``body_radius``): the Python loop's collision check.
         path_length: ``()`` m.
         replans: ``()`` int32 planner calls.
         failed_plans: ``()`` int32 plans not followed (NONFINITE_FALLBACK or a non-finite path).
@@ -286,6 +300,28 @@ def _pad_rows(rows: np.ndarray, n: int, width: int, field: str) -> np.ndarray:
     return np.concatenate([rows, np.repeat(rows[-1:], n - len(rows), axis=0)])
 
 
+def _observer_rows(scenario: Scenario, cfg: PlannerConfig) -> np.ndarray:
+    """The planner scene's observer rows at t = 0, as the planner node builds them
+    (:func:`~legibot_jax.stack.nodes.watching_observers`: O*, and with ``planner.observers = "all"`` every
+    other seated diner, with their own head heading and O*'s FOV).
+
+    Raises:
+        InputError: ``observers[i].heading_schedule`` for a watching diner other than O* with a head schedule (the
+            rollout turns only O*'s head).
+        CapacityError: ``observers``, more watching diners than ``planner.max_observers``.
+    """
+    obs = scenario.observers
+    k = scenario.target_observer_index
+    rows = watching_observers([*obs[k].xy, obs[k].heading, obs[k].fov], [o.xy for o in obs],
+                              [o.heading for o in obs], scenario.circles, cfg)
+    for i, o in enumerate(obs):
+        if cfg.observers == "all" and i != k and len(o.heading_schedule) and seated(o.xy, scenario.circles):
+            raise InputError(f"observers[{i}].heading_schedule", "none for a watching diner other than the target "
+                             "observer (a rollout with planner.observers = \"all\" turns only O*'s head)",
+                             np.asarray(o.heading_schedule).tolist())
+    return rows
+
+
 def rollout_scene(scenario: Scenario, config: RolloutConfig, *, max_time: float | None = None) -> RolloutScene:
     """The :class:`RolloutScene` of ``scenario`` for ``config`` (checked on the host, before any jit).
 
@@ -313,8 +349,8 @@ def rollout_scene(scenario: Scenario, config: RolloutConfig, *, max_time: float 
     static = scenario.circles.reshape(-1, 3)
     k = scenario.target_observer_index
     obs = scenario.observers
-    # observers the planner node does not take for seated diners (none of the scenario's circles within 0.3 m)
-    lone = [o.xy for o in obs if not (len(static) and np.min(np.hypot(*(static[:, :2] - o.xy).T)) < 0.3)]
+    # observers the planner node does not take for seated diners (stack.nodes.seated)
+    lone = [o.xy for o in obs if not seated(o.xy, static)]
     n_people = len(scenario.people)
     if n_people > config.max_people:
         raise CapacityError("people", f"at most {config.max_people} walking people (rollout max_people)", n_people)
@@ -331,7 +367,7 @@ def rollout_scene(scenario: Scenario, config: RolloutConfig, *, max_time: float 
                             n_fixed + config.max_people)
     circles = np.concatenate([fixed, np.zeros((config.max_people, 3))])
     circles[n_fixed:, 2] = config.person_radius
-    observers = None if k < 0 else np.array([[*obs[k].xy, obs[k].heading, obs[k].fov]])
+    observers = None if k < 0 else _observer_rows(scenario, cfg)
     scene = make_scene(cfg, goals=np.array([g.xy for g in scenario.goals]), target=scenario.target_index,
                        observers=observers, target_observer=0 if k >= 0 else -1, circles=circles,
                        circle_vel=np.zeros((len(circles), 2)), segments=scenario.segments, grid=scenario.grid,
@@ -366,13 +402,19 @@ def rollout_scene(scenario: Scenario, config: RolloutConfig, *, max_time: float 
         raise CapacityError("segments", f"at most {cfg.max_segments} (planner.max_segments)", len(seg))
     walls = np.zeros((cfg.max_segments, 4))
     walls[: len(seg)] = seg
+    if scenario.grid is not None:
+        sdf, origin, res = scenario.grid
+        map_sdf, map_origin, map_res = np.asarray(sdf), np.asarray(origin).reshape(2), float(res)
+    else:
+        map_sdf, map_origin, map_res = np.full((2, 2), NO_MAP), np.zeros(2), 1.0
     return RolloutScene(scene=scene, tables=f32(tables), static_mask=jnp.asarray(static_mask), walls=f32(walls),
                         wall_mask=jnp.asarray(np.arange(cfg.max_segments) < len(seg)), bodies=f32(bodies),
                         body_mask=jnp.asarray(np.arange(cfg.max_observers) < len(obs)), people_waypoints=f32(wp),
                         people_radius=f32(rad), people_mask=jnp.asarray(pmask),
                         people_slot=jnp.asarray(slot, jnp.int32), observer_schedule=f32(sched),
                         has_schedule=jnp.asarray(has_sched), has_observer=jnp.asarray(k >= 0), max_time=f32(mt),
-                        safety_radius=f32(max([PERSON_RADIUS] + [float(p.radius) for p in scenario.people])))
+                        safety_radius=f32(max([PERSON_RADIUS] + [float(p.radius) for p in scenario.people])),
+                        map_sdf=f32(map_sdf), map_origin=f32(map_origin), map_resolution=f32(map_res))
 
 
 def stack(trees):
@@ -404,18 +446,39 @@ def _people_at(rs: RolloutScene, t):
     return jax.vmap(_person_state, in_axes=(0, None))(rs.people_waypoints, t)
 
 
-def clearance(rs: RolloutScene, xy: jax.Array, t: jax.Array) -> jax.Array:
-    """Clearance of the robot's disc at ``xy`` to the scenario's circles, walls, observers and people at ``t``, m.
+def _map(rs: RolloutScene) -> tuple:
+    return rs.map_sdf, rs.map_origin, rs.map_resolution
 
-    .. math:: c = \\min\\big(\\min_i \\lVert q - c_i\\rVert - r_i,\\ \\min_j d(q, s_j)\\big) - r_{robot}
 
-    over the scenario's circles, the observers' bodies, the walking people and the walls (``inf``
-    without obstacles), as :func:`legibot_jax.stack.loop.clearance_at` (a map grid is not included).
+def clearance(rs: RolloutScene, xy: jax.Array, t: jax.Array, *, observers: bool = False) -> jax.Array:
+    r"""Clearance of the robot's disc at ``xy`` to the scenario's obstacles at ``t``, m (:mod:`legibot_jax.obstacles`).
+
+    .. math:: c(q, t) = \min\big(\min_i \lVert q - c_i\rVert - r_i,\ \min_j d(q, s_j),\ \mathrm{sdf}(q),\
+              \min_p \lVert q - x_p(t)\rVert - r_p\big) - r_{robot}
+
+    over the scenario's circles, walls and map grid and the walking people at ``t`` (``inf`` without
+    obstacles): :func:`legibot_jax.stack.loop.clearance_at`, the run's ``min_clearance``. With
+    ``observers=True`` the seated observers count too, as bodies of ``body_radius``: the loop's collision
+    check (``clearance_at(..., observers=True)``).
+
+    Args:
+        rs: The rollout's scene.
+        xy: ``(2,)`` robot position, m.
+        t: ``()`` time, s.
+        observers: Include the observers' bodies.
+
+    Returns:
+        ``()`` clearance, m.
     """
     pxy, _ = _people_at(rs, t)
-    circles = jnp.concatenate([rs.tables, rs.bodies, jnp.concatenate([pxy, rs.people_radius[:, None]], axis=1)])
-    mask = jnp.concatenate([rs.static_mask, rs.body_mask, rs.people_mask])
-    obstacles = Obstacles(circles, jnp.zeros_like(circles[:, :2]), rs.walls, None, mask, rs.wall_mask)
+    parts = [rs.tables, jnp.concatenate([pxy, rs.people_radius[:, None]], axis=1)]
+    masks = [rs.static_mask, rs.people_mask]
+    if observers:
+        parts.insert(1, rs.bodies)
+        masks.insert(1, rs.body_mask)
+    circles = jnp.concatenate(parts)
+    obstacles = Obstacles(circles, jnp.zeros_like(circles[:, :2]), rs.walls, _map(rs), jnp.concatenate(masks),
+                          rs.wall_mask)
     return disc_clearance(xy, jnp.zeros(()), obstacles, rs.scene.robot_radius, jnp)  # the package's one clearance
 
 
@@ -423,7 +486,8 @@ def safety_obstacles(rs: RolloutScene, t) -> Obstacles:
     """What the Python loop's safety filter checks at ``t``, at fixed capacity (masked).
 
     The scenario's circles, every observer's body and every walking person at its place at ``t``, all
-    people as discs of ``rs.safety_radius`` held where they stand (the filter's default), and the walls.
+    people as discs of ``rs.safety_radius`` held where they stand (the filter's default), the walls and
+    the map grid.
     """
     pxy, _ = _people_at(rs, t)
     r = rs.safety_radius
@@ -431,7 +495,7 @@ def safety_obstacles(rs: RolloutScene, t) -> Obstacles:
     people = jnp.concatenate([pxy, jnp.broadcast_to(r, pxy.shape[:1])[:, None]], axis=1)
     circles = jnp.concatenate([rs.tables, bodies, people])
     mask = jnp.concatenate([rs.static_mask, rs.body_mask, rs.people_mask])
-    return Obstacles(circles, jnp.zeros_like(circles[:, :2]), rs.walls, None, mask, rs.wall_mask)
+    return Obstacles(circles, jnp.zeros_like(circles[:, :2]), rs.walls, _map(rs), mask, rs.wall_mask)
 
 
 def planner_scene(rs: RolloutScene, t, xy, yaw, vel_world) -> Scene:
@@ -439,7 +503,7 @@ def planner_scene(rs: RolloutScene, t, xy, yaw, vel_world) -> Scene:
     sc = rs.scene
     pxy, pvel = _people_at(rs, t)
     d = jnp.linalg.norm(pxy[:, None, :] - rs.tables[None, :, :2], axis=-1)
-    near = jnp.any((d < 0.3) & rs.static_mask[None], axis=1)  # a person at a table is taken for its diner
+    near = jnp.any((d < SEATED_DISTANCE) & rs.static_mask[None], axis=1)  # a person at a table: its diner
     circles = sc.circles.at[rs.people_slot, :2].set(pxy)
     cvel = sc.circle_vel.at[rs.people_slot].set(pvel)
     cmask = sc.circle_mask.at[rs.people_slot].set(rs.people_mask & ~near)
@@ -498,10 +562,11 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
         traj = jax.lax.dynamic_update_slice(c.traj, jnp.where(live, row, c.traj[jnp.minimum(c.k, steps)])[None],
                                             (jnp.minimum(c.k, steps), 0))
         cl = clearance(rs, c.xy, t)
+        hit = clearance(rs, c.xy, t, observers=True) < 0  # the loop's collision check
         arrived = jnp.linalg.norm(c.xy - goal) <= sc.arrive_distance
         end = arrived | (t >= rs.max_time) | (c.k >= steps)
         return c._replace(traj=traj, min_clear=jnp.where(live, jnp.minimum(c.min_clear, cl), c.min_clear),
-                          collisions=c.collisions + (live & (cl < 0)).astype(jnp.int32),
+                          collisions=c.collisions + (live & hit).astype(jnp.int32),
                           arrived=c.arrived | (live & arrived), done=c.done | end)
 
     def replan(c: _Carry) -> _Carry:

@@ -111,11 +111,15 @@ def test_rollout_matches_the_python_loop(setup, name):
     L_hard, L_soft = legibility(rs, res)
     assert float(L_hard) == pytest.approx(ev_j["L_hard"], abs=1e-6)
     assert float(L_soft) == pytest.approx(ev_j["L_soft"], abs=1e-3)  # float32; partial ends on the sample grid
-    # clearance and collisions as the loop's collision check counts them (observers' bodies included, as the
-    # rollout's clearance does), on the rollout's own trajectory
-    clear = np.array([clearance_at(scn, row[1:3], row[0], observers=True) for row in tj])
-    assert float(res.min_clearance) == pytest.approx(clear.min(), abs=1e-3)
-    assert int(res.collisions) == int(np.sum(clear < 0)) == run.collisions
+    # min_clearance is run.json's (obstacles, observers aside) and collisions the loop's collision check
+    # (observers' bodies included), on the rollout's own trajectory
+    clear = np.array([clearance_at(scn, row[1:3], row[0]) for row in tj])
+    if np.isfinite(clear.min()):
+        assert float(res.min_clearance) == pytest.approx(clear.min(), abs=1e-3)
+    else:
+        assert not np.isfinite(float(res.min_clearance))
+    bodies = np.array([clearance_at(scn, row[1:3], row[0], observers=True) for row in tj])
+    assert int(res.collisions) == int(np.sum(bodies < 0)) == run.collisions
     assert int(res.failed_plans) == 0
 
 
@@ -342,3 +346,74 @@ def test_a_chunked_batch_is_the_batch_of_its_rollouts():
     with pytest.raises(InputError) as e:
         rollout_fn(cfg, 24, True, (), 0)
     assert e.value.field == "chunk"
+
+
+@pytest.mark.parametrize("name", ["crossing-pedestrian", "restaurant-s1-target0"])
+def test_rollout_clearance_is_the_loops_with_a_map(name):
+    """The rollout's clearance is the run's ``min_clearance`` quantity (obstacles incl. the map grid and the walkers,
+    observers aside), and with ``observers=True`` the loop's collision check, at points and times all over the scene."""
+    from legibot_jax.rollout import clearance as rollout_clearance
+
+    scn = lj.load_scenario(name)
+    res = 0.1
+    origin = np.array([-12.0, -12.0])
+    ys = origin[1] + res * np.arange(241)
+    xs = origin[0] + res * np.arange(241)
+    gx, gy = np.meshgrid(xs, ys)
+    sdf = np.minimum(gy + 9.0, np.hypot(gx - 3.0, gy - 0.5) - 0.4).astype(np.float32)  # a floor edge and a post
+    mapped = dataclasses.replace(scn, grid=(sdf, origin, res))
+    rs = rollout_scene(mapped, RolloutConfig(mapped.config))
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-10.0, 10.0, (64, 2))
+    ts = rng.uniform(0.0, 20.0, 64)
+    for observers in (False, True):
+        f = jax.jit(jax.vmap(lambda p, t: rollout_clearance(rs, p, t, observers=observers)))
+        got = np.asarray(f(jnp.asarray(pts, jnp.float32), jnp.asarray(ts, jnp.float32)))
+        want = np.array([clearance_at(mapped, p, t, observers=observers) for p, t in zip(pts, ts)])
+        np.testing.assert_allclose(got, want, atol=2e-3)
+    # the map matters: somewhere it is the nearest obstacle, and without it the clearance would be larger there
+    plain = np.array([clearance_at(scn, p, t) for p, t in zip(pts, ts)])
+    assert np.any(want < plain - 0.05)
+    # a scene without a map reads the placeholder grid, which is never the minimum
+    rs0 = rollout_scene(scn, RolloutConfig(scn.config))
+    got0 = np.asarray(jax.vmap(lambda p, t: rollout_clearance(rs0, p, t))(jnp.asarray(pts, jnp.float32),
+                                                                             jnp.asarray(ts, jnp.float32)))
+    np.testing.assert_allclose(got0, plain, atol=2e-3)
+
+
+def test_rollout_planner_scene_has_the_nodes_observers():
+    """With ``planner.observers = "all"`` the rollout plans with every seated diner watching, as the planner node of
+    the Python loop does (O* first, their own head heading, O*'s FOV); with "target" with O* alone. A diner other
+    than O* with a head schedule, and more diners than ``max_observers``, are errors naming the field."""
+    from legibot_jax.planner import LegibilityPlanner
+    from legibot_jax.rollout import planner_scene
+    from legibot_jax.scenario_random import random_restaurant
+    from legibot_jax.stack import Bus
+    from legibot_jax.stack.messages import Odom
+    from legibot_jax.stack.nodes import PlannerNode, WorldNode
+
+    base = random_restaurant(2000, 5)  # 4 occupied tables, one diner each
+    for who in ("target", "all"):
+        scn = dataclasses.replace(base, planner={**base.planner, "observers": who})
+        bus = Bus()
+        node = PlannerNode(scn, bus, LegibilityPlanner(scn.config), scn.weights)
+        WorldNode(scn, bus).tick(0.0)
+        bus.publish("/odom", Odom(0.0, scn.robot.xy.copy(), scn.robot.yaw, np.zeros(2), 0.0))
+        want = np.asarray(node.scene_at(0.0).observers)[np.asarray(node.scene_at(0.0).observer_mask)]
+        rs = rollout_scene(scn, RolloutConfig(scn.config))
+        sc = planner_scene(rs, jnp.float32(0.0), jnp.asarray(scn.robot.xy, jnp.float32), jnp.float32(scn.robot.yaw),
+                           jnp.zeros(2))
+        got = np.asarray(sc.observers)[np.asarray(sc.observer_mask)]
+        assert len(got) == len(want) == (1 if who == "target" else len(scn.observers))
+        np.testing.assert_allclose(got[0], want[0], atol=1e-5)  # O* first
+        wrap = lambda a: np.c_[a[:, :2], np.remainder(a[:, 2], 2 * np.pi), a[:, 3]]  # noqa: E731
+        np.testing.assert_allclose(sorted(map(tuple, wrap(got))), sorted(map(tuple, wrap(want))), atol=1e-5)
+    scn = dataclasses.replace(base, planner={**base.planner, "observers": "all"})
+    other = next(i for i, o in enumerate(scn.observers) if i != scn.target_observer_index)
+    turned = list(scn.observers)
+    turned[other] = dataclasses.replace(turned[other], heading_schedule=np.array([[0.0, 0.0], [2.0, 1.0]]))
+    with pytest.raises(InputError, match=rf"observers\[{other}\].heading_schedule"):
+        rollout_scene(dataclasses.replace(scn, observers=tuple(turned)), RolloutConfig(scn.config))
+    small = dataclasses.replace(base, planner={**base.planner, "observers": "all", "max_observers": 2})
+    with pytest.raises(CapacityError, match="observers"):
+        rollout_scene(small, RolloutConfig(small.config))

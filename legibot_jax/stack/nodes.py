@@ -20,6 +20,44 @@ from legibot_jax.stack.messages import CmdVel, ExpectedPaths, Humans, ObserverMs
 from legibot_jax.types import Plan, Status, Weights
 
 
+#: A person within this distance of a static circle's centre is taken for the diner seated there, m.
+SEATED_DISTANCE = 0.3
+
+
+def seated(xy, static) -> bool:
+    """Whether a person at ``xy`` ``(2,)`` sits at one of the ``static`` circles ``(N, 3)`` (within
+    :data:`SEATED_DISTANCE` of its centre): a seated diner is part of the table, not a moving obstacle."""
+    static = np.asarray(static, float).reshape(-1, 3)
+    return bool(len(static)) and float(np.min(np.hypot(*(static[:, :2] - np.asarray(xy, float)).T))) < SEATED_DISTANCE
+
+
+def watching_observers(target_row, people_xy, people_heading, static, config) -> np.ndarray:
+    """The planner scene's observer rows: O* first, and with ``planner.observers = "all"`` every other seated
+    person (:func:`seated`, farther than :data:`SEATED_DISTANCE` from O*) with their own head heading and O*'s FOV.
+
+    Args:
+        target_row: ``(4,)`` O* as (x, y, heading, fov).
+        people_xy: ``(N, 2)`` the people; people_heading: ``(N,)`` their head headings, rad.
+        static: ``(M, 3)`` the static circles (tables).
+        config: The planner's config (``observers``, ``max_observers``).
+
+    Returns:
+        ``(K, 4)`` rows.
+
+    Raises:
+        CapacityError: ``observers``, more watching diners than ``planner.max_observers``.
+    """
+    rows = [list(np.asarray(target_row, float))]
+    if config.observers == "all":  # every other seated person watches too: head heading, O*'s FOV
+        for xy, h in zip(np.asarray(people_xy, float).reshape(-1, 2), np.asarray(people_heading, float).reshape(-1)):
+            if seated(xy, static) and np.hypot(*(xy - rows[0][:2])) > SEATED_DISTANCE:
+                rows.append([xy[0], xy[1], h, rows[0][3]])
+        if len(rows) > config.max_observers:
+            raise CapacityError("observers", f"at most {config.max_observers} diners watching with "
+                                "planner.observers = \"all\" (raise planner.max_observers)", len(rows))
+    return np.array(rows)
+
+
 class WorldNode:
     """Publishes ground truth from the scenario: every person on ``/humans``, O* on ``/observer``.
 
@@ -96,9 +134,7 @@ class PlannerNode:
         self.person_radius = person_radius
         self.use_map = use_map
         self.dropped = 0  # always 0: a person is never left out (over capacity is a CapacityError)
-        seated = scenario.circles.reshape(-1, 3)
-        walkers = [o.xy for o in scenario.observers
-                   if not (len(seated) and np.min(np.hypot(*(seated[:, :2] - o.xy).T)) < 0.3)]
+        walkers = [o.xy for o in scenario.observers if not seated(o.xy, scenario.circles)]
         n_people = len(walkers) + len(scenario.people)
         if n_people > planner.config.max_circles:  # checked at build time, before any replan
             raise CapacityError("people", f"at most {planner.config.max_circles} moving people and observers "
@@ -141,12 +177,7 @@ class PlannerNode:
             res = float(m.resolution)
             grid = (m.distance, np.asarray(m.origin, float) + 0.5 * res, res)
             static, segments = np.zeros((0, 3)), np.zeros((0, 4))
-        moving = []
-        seated = scn.circles.reshape(-1, 3)
-        for xy, v in zip(humans.xy, humans.vel):
-            near_static = len(seated) and np.min(np.hypot(*(seated[:, :2] - xy).T)) < 0.3
-            if not near_static:
-                moving.append((xy, v))
+        moving = [(xy, v) for xy, v in zip(humans.xy, humans.vel) if not seated(xy, scn.circles)]
         # Static circles are baked into the distance grid; the circle capacity is for people only,
         # and a person is never dropped: more people than capacity is an error.
         if len(moving) > cfg.max_circles:
@@ -156,17 +187,9 @@ class PlannerNode:
         circles = np.array([[*m[0], r] for m in moving]).reshape(-1, 3)
         cvel = np.array([m[1] for m in moving]).reshape(-1, 2)
         if obs is not None:
-            observers = [[obs.xy[0], obs.xy[1], obs.heading, obs.fov]]
+            observers = watching_observers([obs.xy[0], obs.xy[1], obs.heading, obs.fov], humans.xy, humans.heading,
+                                           scn.circles, cfg)
             t_obs = 0
-            if cfg.observers == "all":  # every other seated person on /humans watches too: head heading, O*'s FOV
-                for xy, h in zip(humans.xy, humans.heading):
-                    near_static = len(seated) and np.min(np.hypot(*(seated[:, :2] - xy).T)) < 0.3
-                    if near_static and np.hypot(*(xy - obs.xy)) > 0.3:
-                        observers.append([xy[0], xy[1], h, obs.fov])
-                if len(observers) > cfg.max_observers:
-                    raise CapacityError("observers", f"at most {cfg.max_observers} diners watching with "
-                                        "planner.observers = \"all\" (raise planner.max_observers)", len(observers))
-            observers = np.array(observers)
         else:
             observers, t_obs = None, -1
         if self.origin is None:
