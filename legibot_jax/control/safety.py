@@ -5,7 +5,9 @@ suggestion: every command the controller sends first passes :func:`safe_command`
 through only if the robot can still **stop without contact** after executing it.
 
 The check is a short rollout of the drive's own model. Candidate commands are the requested one with
-its linear part scaled by each of ``scales`` (1, 0.75, …, 0). For each candidate the rollout applies it
+its linear part scaled by each of ``scales`` (1, 0.75, …, 0), and (holonomic drives) the same scales of the
+request *sliding* along the nearest obstacle: its velocity component into the obstacle (along the clearance
+field's normal, :func:`clearance_normal`) removed. For each candidate the rollout applies it
 for one control step, then brakes as hard as the limits allow (a command of zero clamped by
 :func:`~legibot_jax.control.controller.clamp_twist` every step, exactly what
 :class:`~legibot_jax.robot.sim_base.SimulatedBase` does with a stop command) until the robot is at rest. The candidate is *safe* when the robot's disc keeps a clearance of at least
@@ -16,8 +18,17 @@ at every step of that rollout, with :math:`c_0` the clearance now (so that a rob
 closer than ``margin``, e.g. because a person stepped up to it, may move away or slide along, but never
 closer). Obstacles are the static circles, wall segments and distance grid, and people's bodies where
 they are now; the clearance is the package's one :func:`~legibot_jax.obstacles.disc_clearance`
-(re-exported here with :class:`~legibot_jax.obstacles.Obstacles`). The largest safe scale is sent; when none is safe (a person walks into the robot), the
-candidate with the largest worst-case clearance is sent, which is braking.
+(re-exported here with :class:`~legibot_jax.obstacles.Obstacles`). The safe candidate of most progress along
+the request is sent (the request itself when it is safe, then the larger scales; a slide where it gets further
+than slowing down); when none is safe (a person walks into the robot), the candidate with the largest
+worst-case clearance is sent, which is braking.
+
+Why slide: the planner's obstacle cost is soft, so a plan may pass a clutter disc a centimetre or two
+inside the filter's margin. Scaled copies of such a request all bring the robot closer than the margin,
+so a scale-only filter stops it there, the replan from the standing robot points the same way, and the
+robot waits for good (a deadlock between plan and filter; ``tests/test_safety_slide.py``). The sliding
+candidate keeps the request's motion along the obstacle and drops the part into it, as a bumper-guided
+robot would; a request straight at an obstacle has nothing to slide along and still stops.
 
 People are checked where they stand, not where they are predicted to walk: avoiding a walker is the
 planner's job (it predicts people at their velocity), while the filter's job is that the robot itself
@@ -48,13 +59,21 @@ from legibot_jax.obstacles import PERSON_RADIUS, Obstacles, disc_clearance, scen
 from legibot_jax.control.controller import clamp_twist
 from legibot_jax.control.kinematics import integrate_twist
 
-__all__ = ["PERSON_RADIUS", "SAFETY_MARGIN", "SAFETY_SCALES", "Obstacles", "SafetyFilter", "braking_steps",
-           "clamp_commands", "disc_clearance", "integrate", "safe_command", "stopping_rollout"]
+__all__ = ["PERSON_RADIUS", "SAFETY_MARGIN", "SAFETY_SCALES", "SLIDE_BOUNCE", "Obstacles", "SafetyFilter",
+           "braking_steps", "clamp_commands", "clearance_normal", "disc_clearance", "integrate", "safe_command",
+           "stopping_rollout"]
 
 #: Scales of the requested linear velocity tried by :func:`safe_command`, largest first.
 SAFETY_SCALES = (1.0, 0.75, 0.5, 0.3, 0.15, 0.0)
 #: Default clearance the filter keeps between the robot's disc and any obstacle or person, m.
 SAFETY_MARGIN = 0.05
+#: β of :func:`safe_command`'s sliding candidates: the share of the velocity into an obstacle that is sent
+#: back outward (0: slide exactly along it; a little above keeps a robot at the margin off it).
+SLIDE_BOUNCE = 0.1
+#: Progress a sliding candidate must gain over a scaled one to be preferred (ties go to the request's direction).
+SLIDE_PREFERENCE = 1e-3
+#: Step of :func:`clearance_normal`'s central differences (numpy, float64), m.
+SLIDE_EPS = 1e-6
 
 
 def clamp_commands(cmd, prev, limits, dt: float, xp=np):
@@ -121,16 +140,62 @@ def stopping_rollout(xy, yaw, cmds, limits, dt: float, xp=np):
     return xp.moveaxis(out, 0, 1)
 
 
+def clearance_normal(xy, obstacles: Obstacles, radius: float, xp=np):
+    r"""Unit outward normal of the clearance field at ``xy``: the direction that leaves the nearest obstacle.
+
+    .. math:: n = \nabla c(q) / \lVert \nabla c(q) \rVert
+
+    with :math:`c` = :func:`disc_clearance` (circles, walls and the grid alike). Array-generic: with
+    ``jax.numpy`` the gradient is ``jax.grad`` of the same function (exact, in the input's precision);
+    with ``numpy`` central differences in float64, :math:`\partial_x c \approx (c(q + \epsilon e_x) -
+    c(q - \epsilon e_x)) / 2\epsilon`, ``ε = SLIDE_EPS`` (their error, ~1e-10, is far below float32's).
+    Zero where the field is flat or undefined (no obstacle: ``c = inf``); never NaN.
+
+    Args:
+        xy: ``(2,)`` world position, m.
+        obstacles, radius: As for :func:`disc_clearance`.
+        xp: ``numpy`` or ``jax.numpy``.
+
+    Returns:
+        ``(2,)`` world-frame unit vector (or zero).
+    """
+    if xp is np:
+        xy = np.asarray(xy, dtype=np.float64)
+        probe = xy[None] + np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]) * SLIDE_EPS
+        c = disc_clearance(probe, np.zeros(4), obstacles, radius)
+        with np.errstate(invalid="ignore"):  # inf − inf without obstacles: no normal
+            g = np.array([c[0] - c[1], c[2] - c[3]]) / (2.0 * SLIDE_EPS)
+    else:
+        xy = xp.asarray(xy)
+        g = jax.grad(lambda q: disc_clearance(q, xp.zeros((), dtype=q.dtype), obstacles, radius, xp))(xy)
+    g = xp.where(xp.all(xp.isfinite(g)), g, xp.zeros_like(g))
+    norm = xp.sqrt(g[0] * g[0] + g[1] * g[1])
+    return xp.where(norm > 1e-6, g / xp.maximum(norm, 1e-6), xp.zeros_like(g))
+
+
 def safe_command(xy, yaw, cmd, prev, obstacles: Obstacles, radius: float, limits, dt: float, *,
-                 margin: float = SAFETY_MARGIN, scales=SAFETY_SCALES, xp=np):
-    r"""The fastest scaling of ``cmd`` after which the robot can still stop without contact.
+                 margin: float = SAFETY_MARGIN, scales=SAFETY_SCALES, slide: bool = True, xp=np):
+    r"""The command closest to ``cmd`` after which the robot can still stop without contact.
 
-    Candidates :math:`u_k = \operatorname{clamp}((s_k v_x, s_k v_y, \omega);\ u_{prev})`; the one sent is
+    Two families of candidates, each at every scale :math:`s_k` of ``scales``:
 
-    .. math:: k^* = \arg\max_k \{ s_k : \min_i c(q_i^{(k)}) \ge \min(\text{margin}, c_0) \},
+    * the request scaled, :math:`v_k = s_k v` (slowing down along the planned direction);
+    * the request **sliding** along the nearest obstacle, :math:`\tilde v_k = s_k \tilde v` with
+      :math:`\tilde v = v - (1 + \beta)\min(0, v\cdot n)\, n`: the component of the linear velocity
+      into the obstacle (:func:`clearance_normal` n, robot frame) is removed and a fraction
+      :math:`\beta` = ``SLIDE_BOUNCE`` of it is sent outward, so that a robot held at the margin moves
+      along (and slightly off) a wall or disc instead of stopping. Without it, a robot whose plan keeps
+      pointing into an obstacle's margin is refused every scale and stands still for good.
 
-    else (none safe) :math:`\arg\max_k \min_i c(q_i^{(k)})`, with :math:`q^{(k)}` the
-    :func:`stopping_rollout` of :math:`u_k` and :math:`c_0` the clearance now.
+    Every candidate is clamped, :math:`u = \operatorname{clamp}((v_x, v_y, \omega);\ u_{prev})`, and
+    rolled out (:func:`stopping_rollout`); it is safe when :math:`\min_i c(q_i) \ge \min(\text{margin}, c_0)`.
+    The one sent is the safe candidate of most progress along the request,
+
+    .. math:: k^* = \arg\max_k\ p_k,\qquad p_k = \frac{v_k \cdot v}{\lVert v \rVert^2}
+        \;(= s_k \text{ for the scaled family}),\quad \text{sliding: } p_k - 10^{-3}
+
+    (ties and near-ties go to the scaled request, so a request straight into an obstacle still stops),
+    else (none safe) :math:`\arg\max_k \min_i c(q_i^{(k)})`, with :math:`c_0` the clearance now.
 
     Array-generic: with ``xp=jax.numpy`` it is traceable (every candidate is rolled out; the choice is
     an ``argmax``), and differentiable in ``cmd`` and ``prev`` for a fixed choice. The numpy path
@@ -145,21 +210,23 @@ def safe_command(xy, yaw, cmd, prev, obstacles: Obstacles, radius: float, limits
         limits: :class:`~legibot_jax.control.limits.RobotLimits` of the drive.
         dt: Control period, s.
         margin: Clearance to keep, m.
-        scales: Candidate scales of the linear velocity, in any order.
+        scales: Candidate scales of the linear velocity, in any order (for both families).
+        slide: Add the sliding family (holonomic drives only: a unicycle's sliding would need a turn,
+            which is the controller's; ``False`` is the scale-only filter).
         xp: ``numpy`` (Python floats for scale and clearance) or ``jax.numpy`` (arrays).
 
     Returns:
         ``(command (3,), scale, worst clearance of its rollout)``: the command is already clamped to the
-        limits; ``scale`` is 1.0 when the request passed unchanged (within the limits), else the scale
-        chosen (-1.0 when no candidate was safe and the one with the most clearance was taken).
+        limits; ``scale`` is 1.0 when the request passed unchanged (within the limits), the scale
+        :math:`s_k` of the request chosen, ``1 + s_k`` when the filter slid along the obstacle at scale
+        :math:`s_k`, or -1.0 when no candidate was safe and the one with the most clearance was taken
+        (every value but 1.0 counts as an intervention).
     """
     f = np.float64 if xp is np else None
     xy = xp.asarray(xy, dtype=f)
     cmd = xp.asarray(cmd, dtype=f)
     prev = xp.asarray(prev, dtype=f)
     sc = xp.asarray(np.asarray(scales, np.float64), dtype=cmd.dtype)
-    req = xp.stack([cmd[0] * sc, cmd[1] * sc, xp.zeros_like(sc) + cmd[2]], axis=1)
-    cands = clamp_commands(req, xp.broadcast_to(prev, req.shape), limits, dt, xp)
     c0 = disc_clearance(xy, xp.zeros(()), obstacles, radius, xp)
     need = xp.minimum(margin, c0)
     first = int(np.argmax(np.asarray(scales)))
@@ -170,14 +237,31 @@ def safe_command(xy, yaw, cmd, prev, obstacles: Obstacles, radius: float, limits
         cv = np.asarray(obstacles.circle_vel, dtype=np.float64).reshape(-1, 2)
         people_reach = float(np.max(np.hypot(*cv.T))) * dt * n if len(cv) else 0.0
         if c0 - reach - people_reach > margin:
-            return cands[first], 1.0, float(c0 - reach - people_reach)
+            req = np.array([cmd[0] * sc[first], cmd[1] * sc[first], cmd[2]])
+            return clamp_commands(req, prev, limits, dt, xp), 1.0, float(c0 - reach - people_reach)
+    wz = xp.zeros_like(sc) + cmd[2]
+    req = xp.stack([cmd[0] * sc, cmd[1] * sc, wz], axis=1)
+    progress, reported = sc, sc
+    if slide and limits.kinematics != "unicycle":
+        # the sliding request: the component into the nearest obstacle (its normal, robot frame) reflected by β
+        nw = clearance_normal(xy, obstacles, radius, xp)
+        c, s = xp.cos(yaw), xp.sin(yaw)
+        nx, ny = c * nw[0] + s * nw[1], -s * nw[0] + c * nw[1]
+        inward = xp.minimum(cmd[0] * nx + cmd[1] * ny, 0.0)
+        sx, sy = cmd[0] - (1.0 + SLIDE_BOUNCE) * inward * nx, cmd[1] - (1.0 + SLIDE_BOUNCE) * inward * ny
+        vv = cmd[0] * cmd[0] + cmd[1] * cmd[1]
+        along = xp.where(vv > 1e-12, (sx * cmd[0] + sy * cmd[1]) / xp.maximum(vv, 1e-12), 0.0)
+        req = xp.concatenate([req, xp.stack([sx * sc, sy * sc, wz], axis=1)], axis=0)
+        progress = xp.concatenate([sc, sc * along - SLIDE_PREFERENCE])
+        reported = xp.concatenate([sc, 1.0 + sc])
+    cands = clamp_commands(req, xp.broadcast_to(prev, req.shape), limits, dt, xp)
     pos = stopping_rollout(xy, yaw, cands, limits, dt, xp)
     times = dt * xp.arange(1, pos.shape[1] + 1, dtype=pos.dtype)
     worst = xp.min(disc_clearance(pos, xp.broadcast_to(times, pos.shape[:2]), obstacles, radius, xp), axis=1)
     ok = worst >= need - 1e-9
     any_ok = xp.any(ok)
-    i = xp.where(any_ok, xp.argmax(xp.where(ok, sc, -xp.inf)), xp.argmax(worst))
-    scale = xp.where(any_ok, sc[i], -1.0)
+    i = xp.where(any_ok, xp.argmax(xp.where(ok, progress, -xp.inf)), xp.argmax(worst))
+    scale = xp.where(any_ok, reported[i], -1.0)
     if xp is np:
         return cands[int(i)], float(scale), float(worst[int(i)])
     return cands[i], scale, worst[i]
