@@ -793,9 +793,38 @@ def trajectory(result: RolloutResult, index=None) -> np.ndarray:
 
 # ---- the closed-loop objective and its gradient (forward mode) -----------------------------------
 
+#: The weights :func:`objective` varies by default.
+OBJECTIVE_AXES = ("lambda_sim", "lambda_fov")
+
+
+def axis_indices(axes) -> jax.Array:
+    """``(A,)`` int32 field indices in :class:`~legibot_jax.types.Weights` of the weight names ``axes``.
+
+    Raises:
+        InputError: ``axes``, empty, repeated, or a name that is not a registered weight.
+    """
+    axes = tuple(axes)
+    if not axes or len(set(axes)) != len(axes) or any(a not in Weights._fields for a in axes):
+        raise InputError("axes", f"distinct registered weights ({', '.join(Weights._fields)})", list(axes))
+    return jnp.asarray([Weights._fields.index(a) for a in axes], jnp.int32)
+
+
+def _set_weights(weights: Weights, theta: jax.Array, idx: jax.Array, n: int) -> Weights:
+    """``weights`` (leading axis n) with field ``idx[a]`` set to ``theta[a]``; ``idx`` may be traced, so one
+    compiled program serves every choice of axes."""
+    vals = []
+    for k, name in enumerate(Weights._fields):
+        v = jnp.broadcast_to(jnp.asarray(getattr(weights, name), theta.dtype), (n,))
+        for a in range(theta.shape[0]):
+            v = jnp.where(idx[a] == k, theta[a], v)
+        vals.append(v)
+    return weights._replace(**dict(zip(Weights._fields, vals)))
+
+
 def objective(theta: jax.Array, scenes: RolloutScene, weights: Weights, base_detour: jax.Array, *,
-              config: RolloutConfig, steps: int, mu: float, beta: float = 1.0):
-    r"""Closed-loop objective of (λ_sim, λ_fov) over a batch of scenes: mean soft legibility minus μ·overhead.
+              config: RolloutConfig, steps: int, mu: float, beta: float = 1.0, axes=OBJECTIVE_AXES):
+    r"""Closed-loop objective of two weights (default λ_sim, λ_fov) over a batch of scenes: mean soft legibility
+    minus μ·overhead.
 
     .. math:: J(\lambda) = \frac{1}{S} \sum_s \Big( L^{soft}_s(\lambda) - \mu\,
         \Big(\frac{\ell_s(\lambda) / p_s(\lambda)}{\ell^{base}_s / p^{base}_s} - 1\Big) \Big)
@@ -804,17 +833,20 @@ def objective(theta: jax.Array, scenes: RolloutScene, weights: Weights, base_det
     overhead, against the closed-loop baseline's detour ``base_detour``).
 
     Args:
-        theta: ``(2,)`` (λ_sim, λ_fov).
+        theta: ``(A,)`` the values of ``axes``.
         scenes: RolloutScenes with a leading axis S.
-        weights: Weights with a leading axis S (their λ are replaced by ``theta``).
+        weights: Weights with a leading axis S (their ``axes`` fields are replaced by ``theta``).
         base_detour: ``(S,)`` the baseline runs' length / progress.
         config, steps: As :func:`rollout`; mu: the overhead's weight; beta: the observer's β, 1/m.
+        axes: Names of the :class:`~legibot_jax.types.Weights` fields ``theta`` sets (any registered weights), or
+            their :func:`axis_indices` (an array: may be traced).
 
     Returns:
         ``(J, aux)`` with aux ``{"L_soft", "L_hard", "overhead", "arrived", "collisions"}``, each ``(S,)``.
     """
     n = base_detour.shape[0]
-    w = weights._replace(lambda_sim=jnp.broadcast_to(theta[0], (n,)), lambda_fov=jnp.broadcast_to(theta[1], (n,)))
+    idx = axes if isinstance(axes, jax.Array) else axis_indices(axes)
+    w = _set_weights(weights, theta, idx, n)
     res = jax.vmap(lambda rs, ww: _run(rs, ww, config, steps))(scenes, w)
     hard, soft = jax.vmap(lambda rs, r: legibility(rs, r, beta))(scenes, res)
     goal = jax.vmap(lambda sc: sc.goals[sc.target])(scenes.scene)
@@ -829,20 +861,31 @@ def objective(theta: jax.Array, scenes: RolloutScene, weights: Weights, base_det
 
 
 @lru_cache(maxsize=8)
-def objective_grad_fn(config: RolloutConfig, steps: int, mu: float, beta: float = 1.0):
-    """Jitted ``(theta, scenes, weights, base_detour) -> (J, dJ/dθ (2,), aux)`` by forward mode (``jax.jacfwd``).
-
-    The planner's optimiser is a ``while_loop``, which only forward-mode differentiation goes through;
-    with two parameters, ``jacfwd`` costs about two more rollouts and no stored intermediate states.
-    """
-    _check_steps(steps)
-
-    def f(theta, scenes, weights, base_detour):
-        J, aux = objective(theta, scenes, weights, base_detour, config=config, steps=steps, mu=mu, beta=beta)
+def _objective_grad(config: RolloutConfig, steps: int, mu: float, beta: float):
+    def f(theta, idx, scenes, weights, base_detour):
+        J, aux = objective(theta, scenes, weights, base_detour, config=config, steps=steps, mu=mu, beta=beta,
+                           axes=idx)
         return J, (J, aux)
 
-    def vg(theta, scenes, weights, base_detour):
-        g, (J, aux) = jax.jacfwd(f, has_aux=True)(theta, scenes, weights, base_detour)
+    def vg(theta, idx, scenes, weights, base_detour):
+        g, (J, aux) = jax.jacfwd(f, has_aux=True)(theta, idx, scenes, weights, base_detour)
         return J, g, aux
 
     return jax.jit(vg)
+
+
+def objective_grad_fn(config: RolloutConfig, steps: int, mu: float, beta: float = 1.0, axes=OBJECTIVE_AXES):
+    """Jitted ``(theta, scenes, weights, base_detour) -> (J, dJ/dθ (A,), aux)`` of :func:`objective` over the weights
+    ``axes`` (any registered weights), by forward mode (``jax.jacfwd``).
+
+    The planner's optimiser is a ``while_loop``, which only forward-mode differentiation goes through;
+    with two parameters, ``jacfwd`` costs about two more rollouts and no stored intermediate states. The axes
+    are a traced argument: one compiled program per ``(config, steps, mu, beta)`` serves every pair.
+
+    Raises:
+        InputError: ``axes`` (:func:`axis_indices`).
+    """
+    _check_steps(steps)
+    idx = axis_indices(axes)
+    core = _objective_grad(config, steps, mu, beta)
+    return lambda theta, scenes, weights, base_detour: core(theta, idx, scenes, weights, base_detour)

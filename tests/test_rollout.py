@@ -417,3 +417,37 @@ def test_rollout_planner_scene_has_the_nodes_observers():
     small = dataclasses.replace(base, planner={**base.planner, "observers": "all", "max_observers": 2})
     with pytest.raises(CapacityError, match="observers"):
         rollout_scene(small, RolloutConfig(small.config))
+
+
+def test_closed_loop_objective_gradient_over_any_two_weights():
+    """``objective_grad_fn(axes=...)`` differentiates J = L_soft − μ·overhead through a short rollout with respect to
+    any two registered weights (here λ_sim and the preferred speed), matching central differences of J; the axes are
+    a traced argument, so another pair runs the same compiled program."""
+    from legibot_jax.rollout import _objective_grad, objective_grad_fn, stack
+
+    scn = lj.load_scenario("toy-two-goals")
+    pc = scn.config.replace(horizon=4, task_iters=6, legible_iters=6, warm_iters=6, n_starts=1, tol=1e-9)
+    cfg = RolloutConfig(pc)
+    scenes, weights = stack([rollout_scene(scn, cfg)]), stack([scn.weights])
+    base = jnp.ones(1, jnp.float32)
+    axes = ("lambda_sim", "preferred_speed")
+    fn = objective_grad_fn(cfg, 24, 0.5, 1.0, axes)
+    theta = np.array([5.0, 0.3], np.float32)
+    J, g, _ = fn(jnp.asarray(theta), scenes, weights, base)
+    g = np.asarray(g, np.float64)
+    assert np.all(np.isfinite(g)) and abs(g[1]) > 1e-3  # the speed really moves the executed run
+    for k, eps in ((0, 0.5), (1, 0.003)):  # J is smooth on these scales (a larger speed step crosses kinks)
+        e = np.eye(2, dtype=np.float32)[k] * eps
+        fd = (float(fn(jnp.asarray(theta + e), scenes, weights, base)[0])
+              - float(fn(jnp.asarray(theta - e), scenes, weights, base)[0])) / (2 * eps)
+        assert fd == pytest.approx(g[k], rel=0.15, abs=0.05 * float(np.abs(g).max())), (axes[k], fd, g[k])
+    # λ_fov instead of the speed: the same program, and at the scenario's own λ_fov the same J as before
+    lam = objective_grad_fn(cfg, 24, 0.5, 1.0, ("lambda_sim", "lambda_fov"))
+    J2, g2, _ = lam(jnp.asarray([5.0, float(scn.weights.lambda_fov)], jnp.float32), scenes,
+                    weights._replace(preferred_speed=np.full(1, 0.3, np.float32)), base)
+    assert float(J2) == pytest.approx(float(J), abs=1e-5) and np.all(np.isfinite(np.asarray(g2)))
+    assert _objective_grad(cfg, 24, 0.5, 1.0)._cache_size() == 1
+    for bad in (("lambda_sim", "lambda_speed"), ("lambda_sim", "lambda_sim"), ()):
+        with pytest.raises(InputError) as err:
+            objective_grad_fn(cfg, 24, 0.5, 1.0, bad)
+        assert err.value.field == "axes"

@@ -122,7 +122,7 @@ def test_tune_over_other_axes_refines_on_their_grid(res):
     assert choice.sweeps[1].legibility.shape == (1, 3, 3) and choice.feasible
     lo, hi = AXES["preferred_speed"]
     assert lo <= choice.preferred_speed <= hi and choice.min_legibility >= target - 1e-9
-    with pytest.raises(InputError) as e:  # the closed-loop gradient is over λ_sim and λ_fov
+    with pytest.raises(InputError) as e:  # the gradient is taken through the closed loop, not an open-loop sweep
         tune([NAME], target, axes=AXES, coarse=res, refine="gradient")
     assert e.value.field == "refine"
 

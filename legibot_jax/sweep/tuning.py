@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.ndimage import binary_erosion
 
+from legibot_jax import registry
 from legibot_jax.errors import InputError
 from legibot_jax.rollout import RolloutConfig, default_steps, objective_grad_fn, rollout_scene, stack
 from legibot_jax.sweep.grid import base_weights, sweep
@@ -216,7 +217,7 @@ def tune(scenarios, target_legibility: float, lambda_sim=DEFAULT_LAMBDA_SIM, lam
         mode: "hard" (the paper's arg-max correctness) or "soft" (P(G*)).
         refine: ``"grid"`` (or True): the local refinement sweep; ``"gradient"``: gradient ascent on
             :math:`J = \overline{L_{soft}} - \mu\,\overline{\text{overhead}}` through the closed-loop
-            rollout (:func:`legibot_jax.rollout.objective_grad_fn`, forward mode; λ_sim × λ_fov only) from the
+            rollout (:func:`legibot_jax.rollout.objective_grad_fn`, forward mode, over the sweep's two axes) from the
             best grid point, kept if its closed-loop sweep meets the target (and improves J, or reaches a
             target the grid missed); ``"none"`` (or False): the grid point.
         refine_points: Points per axis of the grid refinement.
@@ -250,9 +251,6 @@ def tune(scenarios, target_legibility: float, lambda_sim=DEFAULT_LAMBDA_SIM, lam
     if isinstance(mu, bool) or not isinstance(mu, (int, float, np.floating)) or not (0 <= mu < math.inf):
         raise InputError("mu", "a number ≥ 0", mu)  # before the sweep, whatever the refinement
     _check_neighbourhood(neighbourhood)
-    if refine == "gradient" and names != DEFAULT_AXES:
-        raise InputError("refine", '"grid" or "none" for axes other than λ_sim × λ_fov (the closed-loop gradient, '
-                         'legibot_jax.rollout.objective, is over λ_sim and λ_fov)', refine)
     target = float(target_legibility)
     if coarse is not None:
         res = coarse
@@ -309,10 +307,12 @@ def tune(scenarios, target_legibility: float, lambda_sim=DEFAULT_LAMBDA_SIM, lam
 
 
 def _gradient_ascent(res: SweepResult, i: int, j: int, mu: float, n_steps: int, sweep_kw: dict):
-    r"""Ascend J(λ) (:func:`legibot_jax.rollout.objective`) from grid point (i, j); returns (trail, best θ (2,)).
+    r"""Ascend J(θ) (:func:`legibot_jax.rollout.objective`) over the sweep's two axes from grid point (i, j);
+    returns (trail, best θ (2,)).
 
     Each step moves by ``step`` grid cells along the range-scaled gradient direction
-    (:math:`u = g \odot r`, θ += step · r ⊙ u / ‖u‖ with r the grid's ranges, λ ≥ 0); a step that lowers J is
+    (:math:`u = g \odot r`, θ += step · r ⊙ u / ‖u‖ with r the grid's ranges, each axis clipped to its
+    registered range); a step that lowers J is
     undone and ``step`` halved. Starts at one grid cell.
     """
     if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
@@ -323,7 +323,9 @@ def _gradient_ascent(res: SweepResult, i: int, j: int, mu: float, n_steps: int, 
     scenes = stack([rollout_scene(s, rcfg) for s in scns])
     weights = stack(base_weights(scns, sweep_kw.get("weights")))
     base_detour = np.array([b["length"] / max(b["progress"], 1e-3) for b in res.baseline], np.float32)
-    fn = objective_grad_fn(rcfg, int(steps), float(mu), float(res.beta))
+    fn = objective_grad_fn(rcfg, int(steps), float(mu), float(res.beta), tuple(res.axes))
+    lo = np.array([registry.spec(a).low for a in res.axes], np.float64)  # each axis stays in its valid range
+    hi = np.array([registry.spec(a).high for a in res.axes], np.float64)
     span = lambda v: float(v.max() - v.min()) if len(v) > 1 else max(float(v[0]), 1.0)  # noqa: E731
     r = np.array([span(v) for v in res.values])
     cells = np.array([max(len(v) - 1, 1) for v in res.values], float)
@@ -340,7 +342,7 @@ def _gradient_ascent(res: SweepResult, i: int, j: int, mu: float, n_steps: int, 
         norm = float(np.linalg.norm(u))
         if not np.isfinite(norm) or norm == 0.0:
             break
-        cand = np.maximum(theta + step * (r / cells) * u / norm * np.sqrt(2.0), 0.0)
+        cand = np.clip(theta + step * (r / cells) * u / norm * np.sqrt(2.0), lo, hi)
         J2, g2, _ = fn(jnp.asarray(cand, jnp.float32), scenes, weights, base_detour)
         if float(J2) >= float(J):
             theta, J, g = cand, J2, g2
