@@ -247,9 +247,10 @@ def default_sim(path, scene, weights, ctx, config, exact=False):
       a potential that pushes the robot away from the unintended tables relative to G* wherever O* cannot
       see it. Where the target diner faces away from the whole approach and the other tables lie between
       the start and G*, it can park the robot in a corner. ``config.unseen_h = "start"`` takes
-      :math:`h_G(q_0)` at the robot's position instead, a constant of the plan: on random restaurants it
-      raised arrival from 86 % to 94 % (seed range 2000) and from 92 % to 96 % (seed 1000), but it is not
-      the default (README, "Generalisation").
+      :math:`h_G(q_0)` at the robot's position instead, a constant of the plan: on random restaurants
+      (with the sliding safety filter) it raised arrival from 92 % to 100 % (seed range 2000) and from
+      94 % to 100 % (seed 1000), but it is not the default (README, "Generalisation": two paper-scene
+      cells of ``bench_quality`` and the head-turn rollout-equivalence test).
 
     Steps are also weighted by :func:`early_weights` (``weights.sim_early``).
 
