@@ -34,8 +34,9 @@ def clearances(points: jax.Array, scene: Scene, dt: float) -> tuple[jax.Array, j
     """Clearance of the robot's disc to every obstacle, at waypoint times.
 
     Static obstacles (walls, tables, the map) are one bilinear read of the baked distance grid, so
-    the cost does not grow with their number; the moving people are exact circles. Kept as two
-    arrays (not concatenated), which keeps XLA's CPU fusion intact under vmap.
+    the cost does not grow with their number; the moving people are exact circles, computed only when
+    at least one circle slot is live (``lax.cond``, :func:`any_circle`): a scene without people pays nothing
+    for the C slots. Kept as two arrays (not concatenated), which keeps XLA's CPU fusion intact under vmap.
 
     Args:
         points: ``(N, 2)`` waypoints q_k at times k·Δt (k = 0..N-1).
@@ -46,17 +47,38 @@ def clearances(points: jax.Array, scene: Scene, dt: float) -> tuple[jax.Array, j
         ``(N, C)`` circle and ``(N,)`` grid clearances, m.
         Masked-out circles (and the grid when disabled) read +100 m.
     """
+    dc = jax.lax.cond(any_circle(scene), lambda p: circle_clearance(p, scene, dt),
+                      lambda p: jnp.full((p.shape[0], scene.circles.shape[0]), 100.0, p.dtype), points)
+    dg = jnp.where(scene.grid_enabled,
+                   grid_distance(points, scene.grid_sdf, scene.grid_origin, scene.grid_resolution), 100.0)
+    r = scene.robot_radius
+    return dc - r, dg - r
+
+
+def any_circle(scene: Scene) -> jax.Array:
+    """``()`` bool: at least one circle slot is live. Where none is (static obstacles are in the grid, so a
+    scene without people), the terms skip the C circle slots with a ``lax.cond`` instead of computing them
+    masked, forward and backward (under a vmap over scenes the cond becomes a select)."""
+    return jnp.any(scene.circle_mask)
+
+
+def circle_clearance(points: jax.Array, scene: Scene, dt: float) -> jax.Array:
+    """Distance of ``(N, 2)`` waypoints at times k·Δt to the C circles moving at ``circle_vel``, minus their
+    radius (not the robot's): ``(N, C)``, masked slots +100 m (:func:`clearances`' circle part)."""
     n = points.shape[0]
     times = jnp.arange(n, dtype=points.dtype) * dt
     cx = scene.circles[None, :, 0] + times[:, None] * scene.circle_vel[None, :, 0]  # (N, C)
     cy = scene.circles[None, :, 1] + times[:, None] * scene.circle_vel[None, :, 1]
     dx, dy = points[:, 0, None] - cx, points[:, 1, None] - cy
     dc = jnp.sqrt(dx * dx + dy * dy + NORM_EPS * NORM_EPS) - scene.circles[None, :, 2]
-    dc = jnp.where(scene.circle_mask[None], dc, 100.0)
-    dg = jnp.where(scene.grid_enabled,
-                   grid_distance(points, scene.grid_sdf, scene.grid_origin, scene.grid_resolution), 100.0)
-    r = scene.robot_radius
-    return dc - r, dg - r
+    return jnp.where(scene.circle_mask[None], dc, 100.0)
+
+
+def grid_clearance(points: jax.Array, scene: Scene) -> jax.Array:
+    """Distance of ``(N, 2)`` points to the baked grid (+100 m when the grid is disabled), ``(N,)``
+    (:func:`clearances`' grid part)."""
+    return jnp.where(scene.grid_enabled,
+                     grid_distance(points, scene.grid_sdf, scene.grid_origin, scene.grid_resolution), 100.0)
 
 
 def target_observer_index(scene: Scene) -> jax.Array:

@@ -34,7 +34,8 @@ from legibot_jax.geometry import dot2, safe_norm, signed_angle
 from legibot_jax import legibility_objectives as lo
 from legibot_jax import registry
 from legibot_jax.cost_primitives import (  # noqa: F401  (re-exported: the terms' shared pieces)
-    VEL_EPS, WALKER_RANGE, _abs, _hinge, all_visibility, clearances, deviation_angle, diner_goals, early_weights,
+    VEL_EPS, WALKER_RANGE, _abs, _hinge, all_visibility, any_circle, circle_clearance, clearances, deviation_angle,
+    diner_goals, early_weights, grid_clearance,
     observer_log_odds, other_observers, target_observer, target_observer_index, travel_gate, visibility, walker_gate)
 from legibot_jax.registry import register_term, register_weight
 from legibot_jax.types import PlannerConfig, Scene, Weights
@@ -102,12 +103,14 @@ def obstacle_cost(path, scene, weights, ctx, config, exact=False):
     """
     x = jnp.clip((safe_norm(path[1:] - ctx.goal) - scene.arrive_distance) / GOAL_TAPER, 0.0, 1.0)
     c0 = weights.clearance * x * x * (3.0 - 2.0 * x)  # (T,)
-    total = 0.0
-    for c in clearances(path, scene, config.dt):
-        c = c[1:]
-        c0_b = c0.reshape(c0.shape + (1,) * (c.ndim - 1))
-        total = total + jnp.sum(_hinge(c0_b - c, exact) ** 2)
-    return total
+    r = scene.robot_radius
+
+    def circles(p, c0):
+        return jnp.sum(_hinge(c0[:, None] - (circle_clearance(p, scene, config.dt)[1:] - r), exact) ** 2)
+
+    # the circle slots only when one is live (cost_primitives.any_circle); masked slots read +100 m and add ~0
+    total = 0.0 + jax.lax.cond(any_circle(scene), circles, lambda p, c0: jnp.zeros((), p.dtype), path, c0)
+    return total + jnp.sum(_hinge(c0 - (grid_clearance(path, scene)[1:] - r), exact) ** 2)
 
 
 def approach_cost(path, scene, weights, ctx, config, exact=False):
@@ -116,11 +119,17 @@ def approach_cost(path, scene, weights, ctx, config, exact=False):
     .. math:: C_{app} = \sum_{t=0}^{T-1}\sum_o \Delta t\ \Big[-\frac{c_o(\xi_{t+1}) - c_o(\xi_t)}{\Delta t}\Big]_+
               e^{-[c_o(\xi_t)]_+/\ell}, \quad \ell = 0.5\,\mathrm{m}
     """
-    total = 0.0
-    for c in clearances(path, scene, config.dt):
+    r = scene.robot_radius
+
+    def part(c):
         rate = -(c[1:] - c[:-1]) / config.dt
         prox = jnp.exp(-jnp.maximum(c[:-1], 0.0) / APPROACH_LENGTH)
-        total = total + jnp.sum(_hinge(rate, exact) * prox)
+        return jnp.sum(_hinge(rate, exact) * prox)
+
+    # the circle slots only when one is live (cost_primitives.any_circle); masked slots add ~0 (e^{-200})
+    total = 0.0 + jax.lax.cond(any_circle(scene), lambda p: part(circle_clearance(p, scene, config.dt) - r),
+                               lambda p: jnp.zeros((), p.dtype), path)
+    total = total + part(grid_clearance(path, scene) - r)
     return config.dt * total
 
 
