@@ -8,9 +8,11 @@ Run ``python benchmarks/bench_planner.py``; it prints a markdown table. ``run()`
 * **warm replan** — ``planner.plan(scene, weights, warm_start=prev, elapsed=0.2)`` on
   restaurant-s1-target0 (w = 20 and w = 40) and on scenes with 2, 4 and 8 goals, median and p95.
 * **batched plans/s** — ``jax.vmap`` of the planner over 256 (λ_sim, λ_fov) pairs, cold starts.
-* **goals rows** (issue 11, :func:`goals_rows`) — the default against the Newton / scan levers on
+* **goals rows** (issue 11, :func:`goals_rows`) — the default against core v3 (7bca162: every circle slot
+  computed, :class:`_CoreV3`), the previous core and the Newton / scan levers on
   restaurant-s1, interleaved round by round in one process; toy-two-goals; 0/25/100/400 wall segments
-  (baked grid: flat); the trace / lower / compile split.
+  (baked grid: flat); one isolated Adam iteration of each kind of lane, core v3 against the default
+  (:func:`step_rows`); the trace / lower / compile split.
 """
 
 from __future__ import annotations
@@ -119,6 +121,34 @@ class _Legacy:
                          jnp.asarray(elapsed, jnp.float32), config=self.config)
 
 
+_V3_STEP = jax.jit(plan_step.__wrapped__, static_argnames=("config",))  # its own cache: traced with every circle slot
+
+
+class _CoreV3(lj.LegibilityPlanner):
+    """The core at 7bca162 (planner core v3): the same program, but every circle slot of the clearances is computed
+    masked, forward and backward, whether or not one is live. Reproduced by tracing a separate ``jit`` of
+    ``plan_step`` with :func:`legibot_jax.cost_primitives.any_circle` forced to True: the terms then take the
+    circle branch of their ``lax.cond`` always, the previous arithmetic (plus one cond)."""
+
+    def plan(self, scene, weights, warm_start=None, elapsed=None):
+        import legibot_jax.costs as costs_mod
+        import legibot_jax.cost_primitives as prim
+
+        if warm_start is None:
+            args = (self._cold_path, self._cold_expected, self._false, jnp.asarray(0.0, jnp.float32),
+                    self._cold_lanes, self._zero)
+        else:
+            args = (warm_start.path, warm_start.expected_paths, self._true,
+                    jnp.asarray(self.config.dt if elapsed is None else elapsed, jnp.float32),
+                    warm_start.candidates, warm_start.start)
+        saved = prim.any_circle, costs_mod.any_circle
+        prim.any_circle = costs_mod.any_circle = lambda scene: jnp.asarray(True)
+        try:
+            return _V3_STEP(scene, weights, *args, config=self.config)
+        finally:
+            prim.any_circle, costs_mod.any_circle = saved
+
+
 def _interleaved(planners: dict, scene, weights, rounds: int = 30) -> dict:
     """Warm-replan latency of several planners on one scene, interleaved round by round: name → (median ms, p95 ms, iters).
 
@@ -141,6 +171,59 @@ def _interleaved(planners: dict, scene, weights, rounds: int = 30) -> dict:
 
 
 BEFORE = "before: previous core (while, 80 warm iterations, one warm lane)"
+V3 = "before: core v3 at 7bca162 (every circle slot computed)"
+
+
+def step_rows(name: str = "restaurant-s1-target0", n: int = 100, rounds: int = 15) -> list[dict]:
+    """Cost of one Adam iteration, isolated: ``n`` iterations of the legible lanes (fresh starts + the warm lane) and
+    of the task lanes in a jitted ``fori_loop`` with the scene traced, core v3 (every circle slot) against the
+    default, alternated; min and median over ``rounds`` per iteration."""
+    import legibot_jax.cost_primitives as prim
+    import legibot_jax.costs as costs_mod
+    from legibot_jax.optimize import _adam_lanes, _with_robot
+
+    scn = lj.load_scenario(name)
+    cfg = scn.config
+    sc, w = scn.build_scene(cfg), scn.weights
+    plan = jax.block_until_ready(lj.LegibilityPlanner(cfg).plan(sc, w))
+    xl = jnp.concatenate([plan.candidates, plan.path[None]])[:, 1:]
+    xt = plan.expected_paths[:, 1:]
+    empty = jnp.zeros((0, cfg.horizon + 1, 2), jnp.float32)
+
+    def make():
+        @jax.jit
+        def legible(x, sc, w, exp):
+            ctx = costs_mod.CostContext(sc.goals[sc.target], exp)
+            return _adam_lanes(lambda y, a: costs_mod.legible_cost(_with_robot(sc, y), sc, w, ctx, cfg), x, None, cfg, n)[0]
+
+        @jax.jit
+        def task(x, sc, w, exp):
+            return _adam_lanes(lambda y, g: costs_mod.task_cost(_with_robot(sc, y), sc, w, costs_mod.CostContext(g, empty),
+                                                                cfg), x, sc.goals, cfg, n)[0]
+        return legible, task
+
+    fns = {}
+    for label in ("core v3", "after"):
+        leg, task = make()
+        saved = prim.any_circle, costs_mod.any_circle
+        if label == "core v3":
+            prim.any_circle = costs_mod.any_circle = lambda scene: jnp.asarray(True)
+        try:  # trace (and compile) now, under the patch
+            jax.block_until_ready(leg(xl, sc, w, plan.expected_paths))
+            jax.block_until_ready(task(xt, sc, w, plan.expected_paths))
+        finally:
+            prim.any_circle, costs_mod.any_circle = saved
+        fns[f"legible lanes ({xl.shape[0]}), {label}"] = (leg, xl)
+        fns[f"task lanes ({xt.shape[0]}), {label}"] = (task, xt)
+    ts = {k: [] for k in fns}
+    for _ in range(rounds):
+        for k, (f, x) in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(x, sc, w, plan.expected_paths))
+            ts[k].append((time.perf_counter() - t0) / n * 1e6)
+    return [{"benchmark": f"one Adam iteration, isolated, {name}, {k}", "value": float(np.min(v)), "unit": "µs",
+             "note": f"min of {rounds} × {n} iterations; median {np.median(v):.0f} µs (alternated with core v3)"}
+            for k, v in ts.items()]
 
 
 def goals_rows(quick: bool = False) -> list[dict]:
@@ -151,7 +234,7 @@ def goals_rows(quick: bool = False) -> list[dict]:
     for name in ("restaurant-s1-target0", "toy-two-goals"):
         scn = lj.load_scenario(name)
         cfg = scn.config
-        variants = {BEFORE: _Legacy(cfg), "after: default": lj.LegibilityPlanner(cfg)}
+        variants = {BEFORE: _Legacy(cfg), V3: _CoreV3(cfg), "after: default": lj.LegibilityPlanner(cfg)}
         if not quick and name.startswith("restaurant"):
             variants.update({
                 "lever: warm_start=lanes (every lane from its own previous result)": lj.LegibilityPlanner(cfg.replace(warm_start="lanes")),
@@ -165,7 +248,9 @@ def goals_rows(quick: bool = False) -> list[dict]:
         for k, (med, p95, it) in res.items():
             rows.append({"benchmark": f"warm replan, {name}, w=20, {k}", "value": med, "unit": "ms",
                          "note": f"p95 {p95:.1f} ms, {it:.0f} iterations per optimisation; "
-                                 f"×{res[BEFORE][0] / med:.1f} faster than before (goal: {goal})"})
+                                 f"×{res[BEFORE][0] / med:.1f} faster than before, ×{res[V3][0] / med:.2f} "
+                                 f"than core v3 (goal: {goal})"})
+    rows += step_rows(rounds=5 if quick else 15)
     walls = {n: _walls_scene(n) for n in (0, 25, 100, 400)}
     wcfg = walls[400].config  # one grid shape holds every wall count: one compiled program
     planner = lj.LegibilityPlanner(wcfg)
