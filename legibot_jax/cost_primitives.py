@@ -47,8 +47,8 @@ def clearances(points: jax.Array, scene: Scene, dt: float) -> tuple[jax.Array, j
         ``(N, C)`` circle and ``(N,)`` grid clearances, m.
         Masked-out circles (and the grid when disabled) read +100 m.
     """
-    dc = jax.lax.cond(any_circle(scene), lambda p: circle_clearance(p, scene, dt),
-                      lambda p: jnp.full((p.shape[0], scene.circles.shape[0]), 100.0, p.dtype), points)
+    dc = if_circles(scene, lambda p: circle_clearance(p, scene, dt),
+                    lambda p: jnp.full((p.shape[0], scene.circles.shape[0]), 100.0, p.dtype), points)
     dg = jnp.where(scene.grid_enabled,
                    grid_distance(points, scene.grid_sdf, scene.grid_origin, scene.grid_resolution), 100.0)
     r = scene.robot_radius
@@ -60,6 +60,18 @@ def any_circle(scene: Scene) -> jax.Array:
     scene without people), the terms skip the C circle slots with a ``lax.cond`` instead of computing them
     masked, forward and backward (under a vmap over scenes the cond becomes a select)."""
     return jnp.any(scene.circle_mask)
+
+
+def if_circles(scene: Scene, live_fn, none_fn, *operands):
+    """``live_fn(*operands)`` if :func:`any_circle`, else ``none_fn(*operands)``: a ``lax.cond`` when the scene is
+    traced (inside ``jit``/``vmap``), a Python branch when it is concrete (eager code, and scenes closed over by a
+    jitted function), so eager callers do not trace and compile a cond on every call."""
+    live = any_circle(scene)
+    try:
+        concrete = bool(live)
+    except jax.errors.ConcretizationTypeError:
+        return jax.lax.cond(live, live_fn, none_fn, *operands)
+    return live_fn(*operands) if concrete else none_fn(*operands)
 
 
 def circle_clearance(points: jax.Array, scene: Scene, dt: float) -> jax.Array:

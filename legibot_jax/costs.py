@@ -35,7 +35,7 @@ from legibot_jax import legibility_objectives as lo
 from legibot_jax import registry
 from legibot_jax.cost_primitives import (  # noqa: F401  (re-exported: the terms' shared pieces)
     VEL_EPS, WALKER_RANGE, _abs, _hinge, all_visibility, any_circle, circle_clearance, clearances, deviation_angle,
-    diner_goals, early_weights, grid_clearance,
+    diner_goals, early_weights, grid_clearance, if_circles,
     observer_log_odds, other_observers, target_observer, target_observer_index, travel_gate, visibility, walker_gate)
 from legibot_jax.registry import register_term, register_weight
 from legibot_jax.types import PlannerConfig, Scene, Weights
@@ -109,7 +109,7 @@ def obstacle_cost(path, scene, weights, ctx, config, exact=False):
         return jnp.sum(_hinge(c0[:, None] - (circle_clearance(p, scene, config.dt)[1:] - r), exact) ** 2)
 
     # the circle slots only when one is live (cost_primitives.any_circle); masked slots read +100 m and add ~0
-    total = 0.0 + jax.lax.cond(any_circle(scene), circles, lambda p, c0: jnp.zeros((), p.dtype), path, c0)
+    total = 0.0 + if_circles(scene, circles, lambda p, c0: jnp.zeros((), p.dtype), path, c0)
     return total + jnp.sum(_hinge(c0 - (grid_clearance(path, scene)[1:] - r), exact) ** 2)
 
 
@@ -127,8 +127,8 @@ def approach_cost(path, scene, weights, ctx, config, exact=False):
         return jnp.sum(_hinge(rate, exact) * prox)
 
     # the circle slots only when one is live (cost_primitives.any_circle); masked slots add ~0 (e^{-200})
-    total = 0.0 + jax.lax.cond(any_circle(scene), lambda p: part(circle_clearance(p, scene, config.dt) - r),
-                               lambda p: jnp.zeros((), p.dtype), path)
+    total = 0.0 + if_circles(scene, lambda p: part(circle_clearance(p, scene, config.dt) - r),
+                             lambda p: jnp.zeros((), p.dtype), path)
     total = total + part(grid_clearance(path, scene) - r)
     return config.dt * total
 
