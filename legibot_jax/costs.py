@@ -225,9 +225,10 @@ def default_sim(path, scene, weights, ctx, config, exact=False):
 
         C_{Sim} = s \sum_t g_t w_t \frac{1}{N}\sum_{G \ne G^*} k_G
                   \Big[v(q_t)\, h_G(q_t)\big([\cos_{G,t}]_+ + 1 - \cos_{G^*,t}\big)
-                  + 3\, h_G(q_t)\,(1 - v(q_t))\Big]
+                  + 3\, h_G(q_{u})\,(1 - v(q_t))\Big]
 
-    where :math:`\cos_{G,t} = \cos(\dot\xi_t, e_{G,t})` against the direction :math:`e_{G,t}` the
+    with :math:`q_u = q_0` (the robot's position; ``config.unseen_h = "start"``, the default) or :math:`q_u = q_t`
+    (``"path"``), and where :math:`\cos_{G,t} = \cos(\dot\xi_t, e_{G,t})` against the direction :math:`e_{G,t}` the
     observer expects toward G. With ``config.sim_reference == "goal"`` (default) that is the straight
     line from the waypoint itself, :math:`e_{G,t} = (G - q_t)/\lVert G - q_t\rVert` (the gradient of
     the textbook observer's cost-to-go); with ``"path"`` it is the paper's time-aligned expected
@@ -255,11 +256,10 @@ def default_sim(path, scene, weights, ctx, config, exact=False):
       observer is never cheaper than moving legibly in view. Taken along the path, :math:`3h_G(q_t)` is
       a potential that pushes the robot away from the unintended tables relative to G* wherever O* cannot
       see it. Where the target diner faces away from the whole approach and the other tables lie between
-      the start and G*, it can park the robot in a corner. ``config.unseen_h = "start"`` takes
-      :math:`h_G(q_0)` at the robot's position instead, a constant of the plan: on random restaurants
-      (with the sliding safety filter) it raised arrival from 92 % to 100 % (seed range 2000) and from
-      94 % to 100 % (seed 1000), but it is not the default (README, "Generalisation": two paper-scene
-      cells of ``bench_quality`` and the head-turn rollout-equivalence test).
+      the start and G*, it can park the robot in a corner. So by default (``config.unseen_h = "start"``)
+      the unseen penalty takes :math:`h_G(q_0)` at the robot's position, a constant of the plan: on random
+      restaurants (with the sliding safety filter) that raised arrival from 92 % to 100 % (seed range 2000)
+      and from 94 % to 100 % (seed 1000); ``"path"`` keeps :math:`h_G(q_t)` (README, "Generalisation").
 
     Steps are also weighted by :func:`early_weights` (``weights.sim_early``).
 

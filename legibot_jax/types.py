@@ -273,9 +273,10 @@ class PlannerConfig:
             line from each waypoint to each goal, what the textbook observer expects from there) or
             "path" (the paper's time-aligned expected-path velocities, predicted from the robot's position).
         unseen_h: Where the default C_Sim takes h for motion the target observer cannot see (its 3h
-            penalty): "path" (default: at each waypoint, h(q_t)) or "start" (at the robot's position,
-            h(q_0), a constant of the plan, so hiding still costs the most but no longer steers the robot
-            away from the unintended tables; README, "Generalisation").
+            penalty): "start" (default: at the robot's position, h(q_0), a constant of the plan, so hiding
+            still costs the most but no longer steers the robot away from the unintended tables: 100 %
+            arrival on both random seed ranges against 88-94 % with "path"; README, "Generalisation") or
+            "path" (at each waypoint, h(q_t), the previous default).
         sim_form: Which C_Sim the planner optimises (:mod:`legibot_jax.legibility_objectives`): "default"
             (:func:`legibot_jax.costs.sim_cost`, the paper's Eq. 2/7 with this project's departures), "paper"
             (Eq. 2/3/7 literally, with Eq. 6's C_FOV) or "belief" (the FOV-gated observer's own belief).
@@ -313,7 +314,7 @@ class PlannerConfig:
     vis_sharpness: float = 80.0
     h_floor: float = 0.3
     sim_reference: str = "goal"
-    unseen_h: str = "path"
+    unseen_h: str = "start"
     sim_form: str = "default"
     observers: str = "target"
     belief_scale: float = 4.0
