@@ -47,18 +47,19 @@ def test_run_drives_the_simulated_pepper_and_records_a_bag(tmp_path, capsys):
     bag = tmp_path / "run.mcap"
     # the robot's odometry frame is not the map: it woke up somewhere else
     with PepperSim("tcp://127.0.0.1:0", xy=(1.0, -1.0), yaw=0.5) as sim:
-        args = parse(["run", "toy-two-goals", "--robot", sim.url, "--planner", "baseline", "--max-time", "4",
+        args = parse(["run", "toy-two-goals", "--robot", sim.url, "--planner", "baseline", "--max-time", "8",
                       "--record", str(bag)])
         rc = args.func(args)
         st = sim.state()
         move_tos = [args for _, name, args in sim.calls() if name == "moveTo"]
         moves = sim.moves()
     out = capsys.readouterr().out
-    # 4 s is not enough to reach G1 (≥ 6 m at ≤ 0.35 m/s), and gives a loaded CI machine's first plans time
-    assert rc == 1 and "timeout" in out and str(bag) in out
+    # 8 s is not enough to reach G1 (≥ 6 m at ≤ 0.35 m/s: ≤ 2.8 m), and gives a loaded CI machine's first plans
+    # time (a CI run with 4 s sent no moveTo at all; the run's own summary line is in the messages below)
+    assert rc == 1 and "timeout" in out and str(bag) in out, out
     assert st["target"] == (0.0, 0.0, 0.0)  # stopped at the end
     # the default command mode: self-limiting moveTos, capped at the speed limit; move() only to stop
-    assert move_tos and all(dict(a[3])["MaxVelXY"] <= 0.35 + 1e-9 for a in move_tos)
+    assert move_tos and all(dict(a[3])["MaxVelXY"] <= 0.35 + 1e-9 for a in move_tos), out
     assert all((x, y, w) == (0.0, 0.0, 0.0) for _, (x, y, w) in moves)
     # map → odom: the scenario start (0, 0, 0) is where the robot woke up, (1, -1, 0.5) in its odometry
     c, s = math.cos(-0.5), math.sin(-0.5)
