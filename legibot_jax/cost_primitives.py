@@ -49,10 +49,8 @@ def clearances(points: jax.Array, scene: Scene, dt: float) -> tuple[jax.Array, j
     """
     dc = if_circles(scene, lambda p: circle_clearance(p, scene, dt),
                     lambda p: jnp.full((p.shape[0], scene.circles.shape[0]), 100.0, p.dtype), points)
-    dg = jnp.where(scene.grid_enabled,
-                   grid_distance(points, scene.grid_sdf, scene.grid_origin, scene.grid_resolution), 100.0)
     r = scene.robot_radius
-    return dc - r, dg - r
+    return dc - r, grid_clearance(points, scene) - r
 
 
 def any_circle(scene: Scene) -> jax.Array:
