@@ -163,6 +163,10 @@ def plan_step(args: tuple, config: PlannerConfig) -> Plan:
         path = where / f"plan_step-{program_key(config, in_tree, avals)[:40]}.bin"
         got = _load(path)
         exported, names = got if got is not None else _export(config, in_tree, leaves, path)
-        entry = _LOADED[k] = (jax.jit(exported.call), _plan_tree(names))
+        # One input sharding for every call: a warm start's leaves are the previous plan's (committed) outputs,
+        # the cold plan's are not, and without it the second call compiled the same program again (≈ 10 s
+        # inside the control loop, whose first plans were then all late).
+        one = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+        entry = _LOADED[k] = (jax.jit(exported.call, in_shardings=one), _plan_tree(names))
     fn, out_tree = entry
     return jax.tree_util.tree_unflatten(out_tree, fn(*leaves))

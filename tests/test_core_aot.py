@@ -3,6 +3,8 @@ survives a corrupt file, and does not recompile when counts change within capaci
 
 from __future__ import annotations
 
+import contextlib
+
 import jax
 import numpy as np
 import pytest
@@ -10,6 +12,9 @@ import pytest
 import legibot_jax as lj
 from legibot_jax import aot
 from legibot_jax.optimize import plan_step
+
+#: The event jax.monitoring records for every XLA compile (jax._src.dispatch.BACKEND_COMPILE_EVENT).
+BACKEND_COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 
 
 @pytest.fixture
@@ -19,6 +24,22 @@ def aot_dir(tmp_path):
         yield tmp_path
     finally:
         aot.enable()  # back to the default: follow the compilation cache
+
+
+@contextlib.contextmanager
+def compiles():
+    """Collect the durations of the XLA compiles run inside the block (``jax.monitoring``)."""
+    seen: list[float] = []
+
+    def listener(event, duration, **_):
+        if event == BACKEND_COMPILE_EVENT:
+            seen.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield seen
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
 
 
 def _small():
@@ -34,8 +55,11 @@ def test_exported_plans_equal_traced_ones_and_a_second_load_reads_the_file(aot_d
     first = jax.block_until_ready(planner.plan(scene, scn.weights))
     files = sorted(aot_dir.glob("plan_step-*.bin"))
     assert len(files) == 1 and files[0].with_suffix(".json").exists()
-    warm = jax.block_until_ready(planner.plan(scene, scn.weights, warm_start=first, elapsed=0.2))
-    assert len(list(aot_dir.glob("plan_step-*.bin"))) == 1  # the warm replan runs the same program
+    with compiles() as n:  # the warm start's leaves are the cold plan's committed outputs
+        warm = jax.block_until_ready(planner.plan(scene, scn.weights, warm_start=first, elapsed=0.2))
+        warm = jax.block_until_ready(planner.plan(scene, scn.weights, warm_start=jax.device_get(warm), elapsed=0.2))
+    assert len(list(aot_dir.glob("plan_step-*.bin"))) == 1  # the warm replan runs the same program,
+    assert n == [], n  # and that program is not compiled again for other input shardings
     t1 = cfg.horizon + 1
     import jax.numpy as jnp
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
+from legibot_jax import aot
 from legibot_jax.errors import InputError
 from legibot_jax.robot import commands
 from legibot_jax.robot.pepper_sim import PepperSim
@@ -43,8 +44,12 @@ def test_pepper_sim_serves_and_exits(capsys):
         args.func(args)
 
 
-def test_run_drives_the_simulated_pepper_and_records_a_bag(tmp_path, capsys):
+def test_run_drives_the_simulated_pepper_and_records_a_bag(tmp_path, capsys, request):
     bag = tmp_path / "run.mcap"
+    # as `legibot run` plans (its compilation cache on): through the exported program, here in a fresh folder
+    # (a warm start once compiled its program a second time there, inside the loop: no plan was in time)
+    aot.enable(tmp_path / "aot")
+    request.addfinalizer(aot.enable)  # back to following the compilation cache
     # the robot's odometry frame is not the map: it woke up somewhere else
     with PepperSim("tcp://127.0.0.1:0", xy=(1.0, -1.0), yaw=0.5) as sim:
         args = parse(["run", "toy-two-goals", "--robot", sim.url, "--planner", "baseline", "--max-time", "8",
@@ -54,8 +59,7 @@ def test_run_drives_the_simulated_pepper_and_records_a_bag(tmp_path, capsys):
         move_tos = [args for _, name, args in sim.calls() if name == "moveTo"]
         moves = sim.moves()
     out = capsys.readouterr().out
-    # 8 s is not enough to reach G1 (≥ 6 m at ≤ 0.35 m/s: ≤ 2.8 m), and gives a loaded CI machine's first plans
-    # time (a CI run with 4 s sent no moveTo at all; the run's own summary line is in the messages below)
+    # 8 s is not enough to reach G1 (≥ 6 m at ≤ 0.35 m/s: ≤ 2.8 m); the run's summary line is in the messages
     assert rc == 1 and "timeout" in out and str(bag) in out, out
     assert st["target"] == (0.0, 0.0, 0.0)  # stopped at the end
     # the default command mode: self-limiting moveTos, capped at the speed limit; move() only to stop
