@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -62,6 +64,14 @@ CASES = ["random", "robot_on_goal", "coincident_goals", "robot_on_observer", "em
          "zero_steps"]
 
 
+@functools.lru_cache(maxsize=None)
+def _jitted(name: str):
+    """The term (or C_LA) jitted with the scene as an argument: check_grads' derivatives of it compile once per
+    term and run for every case."""
+    fn = costs.legible_cost if name == "C_LA" else costs.TERMS[name].fn
+    return jax.jit(lambda p, scene, weights, ctx: fn(p, scene, weights, ctx, CFG))
+
+
 @pytest.mark.parametrize("case", CASES)
 @pytest.mark.parametrize("name", list(costs.TERMS) + ["C_LA"])
 def test_check_grads_every_term(case, name):
@@ -71,10 +81,10 @@ def test_check_grads_every_term(case, name):
         path = jnp.asarray(_path(scene, case), jnp.float64)
         exp = jnp.stack([path + 0.05 * k for k in range(CFG.max_goals)])
         ctx = costs.CostContext(scene.goals[0], exp)
-        fn = costs.legible_cost if name == "C_LA" else costs.TERMS[name].fn
+        fn = _jitted(name)
 
         def f(p):
-            return fn(p, scene, weights, ctx, CFG)
+            return fn(p, scene, weights, ctx)
 
         value = f(path)
         assert np.isfinite(float(value))
@@ -87,10 +97,16 @@ def test_hessian_finite_at_singular_points(case):
     weights = lj.make_weights()
     path = jnp.asarray(_path(scene, case), jnp.float32)
     ctx = costs.CostContext(scene.goals[0], jnp.stack([path] * CFG.max_goals))
-    f = lambda p: costs.legible_cost(p, scene, weights, ctx, CFG)
-    g = jax.jit(jax.grad(f))(path)
-    h = jax.jit(jax.hessian(f))(path)
+    g, h = _grad_and_hessian(path, scene, weights, ctx)
     assert np.all(np.isfinite(np.asarray(g))) and np.all(np.isfinite(np.asarray(h)))
+
+
+@jax.jit
+def _grad_and_hessian(path, scene, weights, ctx):
+    """∇C_LA and ∇²C_LA at ``path``; the scene is an argument, so every case runs one compiled program."""
+    def f(p):
+        return costs.legible_cost(p, scene, weights, ctx, CFG)
+    return jax.grad(f)(path), jax.hessian(f)(path)
 
 
 def test_exact_and_surrogate_agree_away_from_kinks():

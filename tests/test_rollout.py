@@ -296,13 +296,14 @@ def test_fewer_circle_slots_plan_the_same():
     from legibot_jax.optimize import plan_step
     from legibot_jax.rollout import planner_scene
 
+    base = lj.load_scenario("crossing-pedestrian").config  # one planner config for both scenes: two programs
     for name in ("crossing-pedestrian", "fig1-two-goals"):  # a walker in its slot; two lone observers
         scn = lj.load_scenario(name)
         plans = []
         for slots in (None, 4):
-            cfg = RolloutConfig(scn.config, circle_slots=slots)
+            cfg = RolloutConfig(base, circle_slots=slots)
             pc = cfg.planner_config
-            assert pc.max_circles == (scn.config.max_circles if slots is None else 4)
+            assert pc.max_circles == (base.max_circles if slots is None else 4)
             rs = rollout_scene(scn, cfg)
             assert rs.scene.circles.shape == (pc.max_circles, 3)
             sc = planner_scene(rs, jnp.float32(2.0), rs.scene.robot_xy, rs.scene.robot_yaw, jnp.array([0.3, 0.1]))
