@@ -150,21 +150,23 @@ class _CoreV3(lj.LegibilityPlanner):
 
 
 def _interleaved(planners: dict, scene, weights, rounds: int = 30) -> dict:
-    """Warm-replan latency of several planners on one scene, interleaved round by round: name → (median ms, p95 ms, iters).
+    """Warm-replan latency of several planners on one scene (or a dict: name → that planner's scene, for other
+    capacities), interleaved round by round: name → (median ms, p95 ms, iters).
 
     The robot moves at the first plan's initial velocity (a robot at rest short of its goal has stalled and
     gets a cold replan, :func:`legibot_jax.optimize.stalled`).
     """
-    prev = {k: jax.block_until_ready(p.plan(scene, weights)) for k, p in planners.items()}
+    scenes = scene if isinstance(scene, dict) else {k: scene for k in planners}  # a scene per capacity
+    prev = {k: jax.block_until_ready(p.plan(scenes[k], weights)) for k, p in planners.items()}
     first = next(iter(prev.values()))
     dt = next(iter(planners.values())).config.dt
-    scene = scene._replace(robot_vel=(first.path[1] - first.path[0]) / dt)
+    scenes = {k: s._replace(robot_vel=(first.path[1] - first.path[0]) / dt) for k, s in scenes.items()}
     ts = {k: [] for k in planners}
     its = {k: [] for k in planners}
     for _ in range(rounds):
         for k, p in planners.items():
             t0 = time.perf_counter()
-            prev[k] = jax.block_until_ready(p.plan(scene, weights, warm_start=prev[k], elapsed=0.2))
+            prev[k] = jax.block_until_ready(p.plan(scenes[k], weights, warm_start=prev[k], elapsed=0.2))
             ts[k].append(time.perf_counter() - t0)
             its[k].append(int(prev[k].iterations))
     return {k: (np.median(ts[k]) * 1e3, np.percentile(ts[k], 95) * 1e3, float(np.median(its[k]))) for k in planners}
@@ -172,6 +174,7 @@ def _interleaved(planners: dict, scene, weights, rounds: int = 30) -> dict:
 
 BEFORE = "before: previous core (while, 80 warm iterations, one warm lane)"
 V3 = "before: core v3 at 7bca162 (every circle slot computed)"
+CAP4 = "before: goal capacity 4 (PlannerConfig's default; the scenario's config now fits its 2 goals)"
 
 
 def step_rows(name: str = "restaurant-s1-target0", n: int = 100, rounds: int = 15) -> list[dict]:
@@ -243,7 +246,11 @@ def goals_rows(quick: bool = False) -> list[dict]:
                 "lever: default but loop=scan": lj.LegibilityPlanner(cfg.replace(loop="scan")),
                 "reference: optimizer=newton": lj.LegibilityPlanner(cfg.replace(optimizer="newton")),
             })
-        res = _interleaved(variants, scn.build_scene(cfg), scn.weights, rounds=rounds)
+        scenes = {k: scn.build_scene(cfg) for k in variants}
+        if not quick:  # the scenario's goal capacity (its own count) against the PlannerConfig default of 4
+            variants[CAP4] = lj.LegibilityPlanner(cfg.replace(max_goals=4))
+            scenes[CAP4] = scn.build_scene(variants[CAP4].config)
+        res = _interleaved(variants, scenes, scn.weights, rounds=rounds)
         goal = "median ≤ 2 ms, p95 ≤ 4 ms" if name.startswith("restaurant") else "≤ 1 ms"
         for k, (med, p95, it) in res.items():
             rows.append({"benchmark": f"warm replan, {name}, w=20, {k}", "value": med, "unit": "ms",

@@ -7,6 +7,7 @@ everything is SI (radians). See the README's "Scenario schema" section.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 from importlib import resources
@@ -164,9 +165,17 @@ class Scenario:
 
     @property
     def config(self) -> PlannerConfig:
+        """The planner config this scenario asks for: its ``[planner]`` table over the defaults.
+
+        The goal capacity fits the scenario's own goals: ``max_goals`` is their count unless the table sets it.
+        A delivery's goals are known when it starts, and every goal slot costs an expected-path lane and a
+        C_Sim column in every iteration, filled or not (2 goals in 4 slots cost a warm replan ≈ 1.4× more).
+        The observer, circle and segment capacities keep their defaults (perception may add people), raised
+        to fit the scenario.
+        """
         kw = {k: v for k, v in self.planner.items() if k in _CONFIG_KEYS}
         defaults = PlannerConfig()
-        kw.setdefault("max_goals", max(defaults.max_goals, len(self.goals)))
+        kw.setdefault("max_goals", len(self.goals))
         kw.setdefault("max_observers", max(defaults.max_observers, len(self.observers)))
         kw.setdefault("max_circles", max(defaults.max_circles, len(self.people)))  # moving people only
         kw.setdefault("max_segments", max(defaults.max_segments, len(self.segments)))
@@ -180,8 +189,14 @@ class Scenario:
         return PlannerConfig(kinematics=self.robot.kinematics, max_speed=self.robot.max_speed,
                              max_accel=self.robot.max_accel, grid_shape=grid_shape, **kw)
 
-    @property
+    @functools.cached_property
     def weights(self) -> Weights:
+        """The scenario's weights: its ``[planner]`` table over the defaults (:func:`make_weights`).
+
+        Built once per scenario object and then returned as is (its leaves are immutable arrays): building
+        them costs ≈ 2 ms (one device array per weight), as much as a warm replan, so a control loop that
+        passes ``scn.weights`` to every replan pays it only once.
+        """
         return make_weights(**{k: v for k, v in self.planner.items() if k in DEFAULT_WEIGHTS})
 
     def observers_at(self, t: float) -> tuple[Observer, ...]:

@@ -310,7 +310,7 @@ def test_fewer_circle_slots_plan_the_same():
             assert int(np.sum(np.asarray(sc.circle_mask))) == (1 if name == "crossing-pedestrian" else 2)
             t1, g = pc.horizon + 1, pc.max_goals
             cold = plan_step(sc, scn.weights, jnp.zeros((t1, 2)), jnp.zeros((g, t1, 2)), False, 0.0,
-                             jnp.zeros((pc.n_starts, t1, 2)), 0, config=pc)
+                             jnp.zeros((pc.n_starts, t1, 2)), jnp.int32(0), config=pc)  # warm's types: one program
             sc2 = sc._replace(robot_xy=cold.path[1])
             warm = plan_step(sc2, scn.weights, cold.path, cold.expected_paths, True, pc.dt, cold.candidates,
                              cold.start, config=pc)
