@@ -17,11 +17,14 @@ from legibot_jax.optimize import plan_step
 BACKEND_COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 
 
-@pytest.fixture
-def aot_dir(tmp_path):
-    aot.enable(tmp_path)
+@pytest.fixture(scope="module")
+def aot_dir(tmp_path_factory):
+    """One folder for the module's exported programs: a program a test loaded serves the next test as it serves
+    the next replan (each compile costs ~10-20 s); each test still plans whatever it asserts on."""
+    where = tmp_path_factory.mktemp("aot")
+    aot.enable(where)
     try:
-        yield tmp_path
+        yield where
     finally:
         aot.enable()  # back to the default: follow the compilation cache
 
@@ -75,6 +78,24 @@ def test_exported_plans_equal_traced_ones_and_a_second_load_reads_the_file(aot_d
     assert int(again.status) == int(first.status)
 
 
+def test_counts_and_weights_change_without_a_new_program(aot_dir):
+    scn, cfg = _small()
+    planner = lj.LegibilityPlanner(cfg)
+    jax.block_until_ready(planner.plan(scn.build_scene(cfg), scn.weights))  # loaded (or exported) once
+    sizes = lambda: {k: fn._cache_size() for k, (fn, _) in aot._LOADED.items()}  # noqa: E731
+    loaded, files = sizes(), sorted(aot_dir.glob("plan_step-*.bin"))
+    rng = np.random.default_rng(0)
+    with compiles() as n:
+        for k in range(3):
+            scene = lj.make_scene(cfg, goals=rng.uniform(-3, 3, (1 + k % cfg.max_goals, 2)), target=0,
+                                  robot_xy=(0.0, 0.0), circles=np.c_[rng.uniform(-3, 3, (k, 2)), np.full(k, 0.3)])
+            plan = jax.block_until_ready(planner.plan(scene, lj.make_weights(lambda_sim=float(k))))
+            assert np.all(np.isfinite(np.asarray(plan.path)))
+    assert n == [], n  # no XLA compile: counts and weights within capacity run the loaded program
+    assert sizes() == loaded and set(loaded.values()) == {1}  # no new program, each compiled once
+    assert sorted(aot_dir.glob("plan_step-*.bin")) == files
+
+
 def test_another_config_is_another_program_and_a_corrupt_file_is_exported_again(aot_dir):
     scn, cfg = _small()
     scene = scn.build_scene(cfg)
@@ -82,28 +103,13 @@ def test_another_config_is_another_program_and_a_corrupt_file_is_exported_again(
     other = cfg.replace(legible_iters=12)
     jax.block_until_ready(lj.LegibilityPlanner(other).plan(scn.build_scene(other), scn.weights))
     files = sorted(aot_dir.glob("plan_step-*.bin"))
-    assert len(files) == 2
+    assert len(files) == 2  # this module's configs: cfg's program and other's
     for f in files:
         f.write_bytes(b"not a program")
     aot.enable(aot_dir)
     plan = jax.block_until_ready(lj.LegibilityPlanner(cfg).plan(scene, scn.weights))
     assert np.all(np.isfinite(np.asarray(plan.path)))
     assert any(f.read_bytes() != b"not a program" for f in files)
-
-
-def test_counts_and_weights_change_without_a_new_program(aot_dir):
-    scn, cfg = _small()
-    planner = lj.LegibilityPlanner(cfg)
-    rng = np.random.default_rng(0)
-    for k in range(3):
-        scene = lj.make_scene(cfg, goals=rng.uniform(-3, 3, (1 + k, 2)), target=0, robot_xy=(0.0, 0.0),
-                              circles=np.c_[rng.uniform(-3, 3, (k, 2)), np.full(k, 0.3)])
-        plan = jax.block_until_ready(planner.plan(scene, lj.make_weights(lambda_sim=float(k))))
-        assert np.all(np.isfinite(np.asarray(plan.path)))
-    assert len(aot._LOADED) == 1
-    (fn, _), = aot._LOADED.values()
-    assert fn._cache_size() == 1
-    assert len(list(aot_dir.glob("plan_step-*.bin"))) == 1
 
 
 def test_the_default_follows_the_compilation_cache(tmp_path, monkeypatch):

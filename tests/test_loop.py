@@ -168,10 +168,11 @@ def test_fifty_random_restaurant_scenes_arrive_without_collision(planner):
     rng = np.random.default_rng(2026)
     base = lj.load_scenario("restaurant-s1-target0")
     failures = []
+    cfg = planner.config.replace(max_goals=3)  # up to three tables; the built-in scenes' config holds two goals
     for i in range(50):
         scn = _random_restaurant(rng, base)
-        cfg = planner.config
         scn = dataclasses.replace(scn, planner={"max_segments": cfg.max_segments, "max_circles": cfg.max_circles,
+                                                "max_goals": cfg.max_goals,
                                                 "grid_shape": cfg.grid_shape})  # the baked grid's shape too
         assert scn.config == cfg  # same compiled planner for every scene
         run = simulate(scn, "legible", max_time=60.0)

@@ -2,8 +2,9 @@
 
 Both loops run the safety filter (``control.safety.safe_command``, numpy in the loop, ``jax.numpy`` in the rollout).
 One compiled rollout per planner config (and one ``steps`` bound for all) serves every case; the Python runs
-share the loop's planner per config. CI runs two restaurant scenes and the head-turn schedule (two compiled
-configs); ``LEGIBOT_ROLLOUT_SCENARIOS=all`` runs every built-in scenario (the README gives that run's deviations).
+share the loop's planner per config. CI runs two restaurant scenes and the head-turn schedule (one compiled
+config: head-turn plans on the restaurant's grid shape); ``LEGIBOT_ROLLOUT_SCENARIOS=all`` runs every built-in
+scenario (the README gives that run's deviations).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from legibot_jax.sim import simulate
 from legibot_jax.sim.loop import clearance_at
 
 ALL = lj.builtin_scenarios()
-CI_SET = ["restaurant-s1-target0", "restaurant-s2-target1", "head-turn"]  # two compiled configs
+CI_SET = ["restaurant-s1-target0", "restaurant-s2-target1", "head-turn"]  # one compiled config (SHARED)
 #: The issue asks for 5 cm at every sample; two float32 compilations of this planner cannot promise it (README,
 #: "Equivalence with the Python loop"). The optimiser stops at a convergence test (largest update ≤ tol = 1 mm):
 #: differences of 1e-6 m between the compiled programs change an iteration count, hence the plan by ~1 mm, and the
@@ -57,9 +58,19 @@ CHAOTIC = {"toy-two-goals": {"path": 1.0, "time": 2.0, "rows": 0.5, "L_soft": 0.
 NAMES = ALL if os.environ.get("LEGIBOT_ROLLOUT_SCENARIOS") == "all" else CI_SET
 
 
+#: head-turn's and crossing-pedestrian's configs differ from the restaurants' only in their grid's shape: planned on
+#: the restaurant's grid shape (``planner.grid_shape``, the programmatic key that shares a compiled planner), both
+#: loops of their cases run the restaurant's compiled programs instead of compiling their own (≈ 1 min of CI).
+SHARED = {"head-turn": "restaurant-s1-target0", "crossing-pedestrian": "restaurant-s1-target0"}
+
+
 @pytest.fixture(scope="module")
 def setup():
     scns = {n: lj.load_scenario(n) for n in ALL}
+    for name, host in SHARED.items():
+        scn = scns[name]
+        scns[name] = dataclasses.replace(scn, planner={**scn.planner, "grid_shape": scns[host].config.grid_shape})
+        assert scns[name].config == scns[host].config, f"{name} no longer shares {host}'s config"
     cfgs = {n: RolloutConfig(s.config, record_plans=True) for n, s in scns.items()}
     return scns, cfgs, default_steps(list(scns.values()), cfgs[ALL[0]])
 
