@@ -13,7 +13,8 @@ Environment:
     LEGIBOT_BENCH_PAIR: "1" (or "slots") also times, in the same process, the rollout before its planner
         scenes were cut to ``circle_slots = 4`` discs (``RolloutConfig(circle_slots=None)``: the loop's 16) at
         every batch size of the rate rows up to 8; "safety" times the rollout without the safety filter
-        (``RolloutConfig(safety=False)``, the rollout before the filter was ported).
+        (``RolloutConfig(safety=False)``, the rollout before the filter was ported); "goals" times it with the
+        goal capacity of 4 that every built-in scenario planned with before its config fitted its 2 goals.
     LEGIBOT_BENCH_HOST_DEVICES: split the CPU into this many XLA host devices
         (``--xla_force_host_platform_device_count``, set before jax is imported) and shard every batch across
         them (the sweep's ``shard_map``); default 1.
@@ -43,8 +44,9 @@ def _machine() -> str:
     return f"{platform.machine()} {os.cpu_count()} cores, {len(jax.devices())} × {d.device_kind} ({d.platform})"
 
 
-def _rollout_rate(batch: int, **rollout_kw) -> dict:
-    """Two batches of ``batch`` closed-loop runs over a λ grid; the second is timed (wall and process CPU time)."""
+def _rollout_rate(batch: int, planner_kw: dict | None = None, **rollout_kw) -> dict:
+    """Two batches of ``batch`` closed-loop runs over a λ grid; the second is timed (wall and process CPU time).
+    ``planner_kw`` overrides fields of the scenario's planner config."""
     import numpy as np
 
     import legibot_jax as lj
@@ -52,7 +54,7 @@ def _rollout_rate(batch: int, **rollout_kw) -> dict:
     from legibot_jax.sweep import run_batches
 
     scn = lj.load_scenario(SCENARIO)
-    rcfg = RolloutConfig(scn.config, **rollout_kw)
+    rcfg = RolloutConfig(scn.config.replace(**(planner_kw or {})), **rollout_kw)
     steps = default_steps(scn, rcfg)
     n = 2 * batch
     ls, lf = np.linspace(0.0, 80.0, n), np.linspace(0.0, 4.0, n)[::-1]
@@ -123,6 +125,9 @@ def run() -> list[dict]:
         if pair == "safety":
             r0 = _rollout_rate(b, safety=False)
             rows.append(_rate_row(r0, "before: closed-loop rollouts without the safety filter", machine))
+        if pair == "goals":
+            r0 = _rollout_rate(b, {"max_goals": 4})
+            rows.append(_rate_row(r0, "before: closed-loop rollouts with 4 goal slots", machine))
         r = _rollout_rate(b)
         rows.append(_rate_row(r, "closed-loop rollouts (circle_slots = 4)", machine))
     if grid >= 32:
