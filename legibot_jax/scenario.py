@@ -169,7 +169,7 @@ class Scenario:
 
         The goal capacity fits the scenario's own goals: ``max_goals`` is their count unless the table sets it.
         A delivery's goals are known when it starts, and every goal slot costs an expected-path lane and a
-        C_Sim column in every iteration, filled or not (2 goals in 4 slots cost a warm replan ≈ 1.4× more).
+        C_Sim column in every iteration, filled or not (2 goals in 4 slots cost a warm replan ≈ 1.1–1.4× more).
         The observer, circle and segment capacities keep their defaults (perception may add people), raised
         to fit the scenario.
         """

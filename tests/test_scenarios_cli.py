@@ -91,6 +91,17 @@ def test_every_builtin_scenario_loads():
         assert scn.scene.goals.shape == (scn.config.max_goals, 2)
 
 
+def test_a_scenarios_goal_capacity_is_its_goal_count_unless_its_planner_table_sets_it():
+    import dataclasses
+
+    scn = lj.load_scenario("toy-two-goals")
+    assert scn.config.max_goals == len(scn.goals) == 2 and scn.scene.goal_mask.tolist() == [True, True]
+    wide = dataclasses.replace(scn, planner={**scn.planner, "max_goals": 5})
+    assert wide.config.max_goals == 5 and int(np.sum(np.asarray(wide.scene.goal_mask))) == 2
+    assert scn.weights is scn.weights  # built once per scenario object
+    assert float(wide.weights.lambda_sim) == float(scn.weights.lambda_sim)
+
+
 def test_restaurant_matches_the_shared_scenario_file():
     scn = lj.load_scenario("restaurant-s1-target0")
     assert len(scn.segments) == 25 and len(scn.circles) == 5
