@@ -246,7 +246,8 @@ def goals_rows(quick: bool = False) -> list[dict]:
                 "lever: default but loop=scan": lj.LegibilityPlanner(cfg.replace(loop="scan")),
                 "reference: optimizer=newton": lj.LegibilityPlanner(cfg.replace(optimizer="newton")),
             })
-        scenes = {k: scn.build_scene(cfg) for k in variants}
+        scene = scn.build_scene(cfg)
+        scenes = {k: scene for k in variants}
         if not quick:  # the scenario's goal capacity (its own count) against the PlannerConfig default of 4
             variants[CAP4] = lj.LegibilityPlanner(cfg.replace(max_goals=4))
             scenes[CAP4] = scn.build_scene(variants[CAP4].config)
