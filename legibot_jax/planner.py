@@ -76,7 +76,7 @@ class LegibilityPlanner:
             if lanes is None or tuple(lanes.shape) != tuple(self._cold_lanes.shape):  # a plan from elsewhere
                 lanes, lane = jnp.broadcast_to(jnp.asarray(wp, jnp.float32), self._cold_lanes.shape), self._zero
             elapsed = self.config.dt if elapsed is None else float(elapsed)
-        args = (scene, weights, wp, we, has, jnp.asarray(elapsed, jnp.float32), lanes, lane)
+        args = (scene, weights, wp, we, has, np.float32(elapsed), lanes, lane)  # numpy: jit moves it in C++
         if aot.directory() is not None:  # the exported program: a later process skips tracing (legibot_jax.aot)
             return aot.plan_step(args, self.config)
         return plan_step(*args, config=self.config)

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import jax
 import jax.numpy as jnp
 
 from legibot_jax.errors import CapacityError, InputError
@@ -405,6 +406,7 @@ def bake_static_grid(shape: tuple[int, int], resolution: float, circles, segment
         ys = origin[1] + resolution * np.arange(h)
         out = (_exact_static_distance(xs, ys, c, s).astype(np.float32), origin.astype(np.float32),
                np.float32(resolution))
+    out[0].setflags(write=False)  # shared by every replan with this static part (and by its device copy)
     if len(_BAKED) > 16:
         _BAKED.clear()
     _BAKED[key] = out + (None if grid is None else grid[0],)
@@ -491,7 +493,7 @@ def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw
             raise InputError("grid", "finite distances and a positive resolution", res)
     has_static = len(sc) > 0 or len(s) > 0
     if grid is None and not has_static:
-        sdf = np.full(config.grid_shape, 1e3, np.float32)
+        sdf = _far_grid(tuple(config.grid_shape))
         origin, res, enabled = np.zeros(2, np.float32), np.float32(1.0), False
     else:
         res_used = float(grid[2]) if grid is not None else float(config.grid_resolution)
@@ -508,18 +510,48 @@ def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw
         else:  # a map alone is used as it is
             origin, res = np.asarray(origin, np.float32).reshape(2), np.float32(res)
         enabled = True
-    return Scene(
-        goals=jnp.asarray(g), goal_mask=jnp.asarray(gm), target=jnp.asarray(int(target), jnp.int32),
-        observers=jnp.asarray(o), observer_mask=jnp.asarray(om),
-        target_observer=jnp.asarray(int(target_observer), jnp.int32),
-        circles=jnp.asarray(c), circle_vel=jnp.asarray(cv), circle_mask=jnp.asarray(cm),
-        grid_sdf=jnp.asarray(sdf), grid_origin=jnp.asarray(origin), grid_resolution=jnp.asarray(res),
-        grid_enabled=jnp.asarray(enabled),
-        robot_xy=jnp.asarray(rxy), robot_yaw=jnp.asarray(robot_yaw, jnp.float32), robot_vel=jnp.asarray(rv),
-        robot_radius=jnp.asarray(robot_radius, jnp.float32),
-        arrive_distance=jnp.asarray(arrive_distance, jnp.float32),
-        origin_xy=jnp.asarray(oxy),
-    )
+    # every array below is make_scene's own (the caller's may be updated in place while the transfer runs)
+    small = (g, gm, np.int32(target), o, om, np.int32(target_observer), c, cv, cm,
+             np.array(origin, np.float32).reshape(2), np.float32(res), np.bool_(enabled), rxy.copy(),
+             np.float32(robot_yaw), rv.copy(), np.float32(robot_radius), np.float32(arrive_distance), oxy.copy())
+    d = _to_device(small)
+    return Scene(*d[:9], _device_grid(sdf), *d[9:])
+
+
+#: Moves a scene's small leaves to the device in one dispatch: a jitted identity transfers numpy inputs in C++
+#: (≈ 0.1 ms for 18 leaves on the project's 2-core CPU, where ``jax.device_put`` of the same tuple takes
+#: ≈ 0.7 ms, as much as a third of a warm replan). The outputs are uncommitted device arrays, as device_put's.
+_to_device = jax.jit(lambda leaves: leaves)
+
+
+@functools.lru_cache(maxsize=8)
+def _far_grid(shape: tuple[int, int]) -> np.ndarray:
+    """The distance grid of a scene without static obstacles or map (disabled: every cell reads 1 km)."""
+    out = np.full(shape, 1e3, np.float32)
+    out.setflags(write=False)
+    return out
+
+
+#: The device copy of the last few read-only distance grids make_scene used, by the identity of their numpy
+#: array (:func:`bake_static_grid` returns the same read-only array for an unchanged static part).
+_DEVICE_GRIDS: dict = {}
+
+
+def _device_grid(sdf: np.ndarray) -> jax.Array:
+    """``sdf`` on the device. A read-only grid (a baked static part, or the disabled grid) is copied once, not
+    at every replan (a restaurant's is ~0.7 MB); a writeable one (a caller's map, which it may update in
+    place) is copied every time, from a copy of its own (on CPU ``device_put`` may share an aligned numpy
+    buffer instead of copying it). Device arrays are immutable, so scenes share the copy."""
+    if sdf.flags.writeable:
+        return jax.device_put(sdf.copy())
+    hit = _DEVICE_GRIDS.get(id(sdf))
+    if hit is not None and hit[0] is sdf:
+        return hit[1]
+    if len(_DEVICE_GRIDS) > 16:
+        _DEVICE_GRIDS.clear()
+    dev = jax.device_put(np.asarray(sdf, np.float32))
+    _DEVICE_GRIDS[id(sdf)] = (sdf, dev)
+    return dev
 
 
 # ---- parsing --------------------------------------------------------------------------------

@@ -10,9 +10,41 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # on in ~/.cache for every later test, so what a test exercised depended on the order the tests ran in.
 os.environ.setdefault("LEGIBOT_JAX_CACHE", "off")
 
+import shutil
+import tempfile
+
+import jax
 import pytest
 
 import legibot_jax as lj
+from legibot_jax import aot
+
+#: Environment variable naming the test run's shared XLA compilation cache (see :func:`pytest_configure`).
+RUN_CACHE = "LEGIBOT_TEST_XLA_CACHE"
+
+
+def pytest_configure(config):
+    """One XLA compilation cache for the whole test run, in a fresh temporary folder.
+
+    The controller makes the folder before xdist starts its workers, which inherit it through the environment,
+    so a program compiled by one worker (or by an earlier test that traced the same computation again) is
+    fetched by the next instead of compiled again. The cache holds XLA executables only: a hit runs the same
+    program, so no result depends on which test compiled first. It starts empty on every run (the
+    controller deletes it at the end), so nothing carries over from one run to the next. The exported plan
+    steps of ``legibot_jax.aot``, which follow the cache by default, stay off unless a test turns them on.
+    """
+    if not os.environ.get(RUN_CACHE):
+        os.environ[RUN_CACHE] = tempfile.mkdtemp(prefix="legibot-test-xla-")
+        config._legibot_owns_cache = True
+    jax.config.update("jax_compilation_cache_dir", os.environ[RUN_CACHE])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    aot.disable()
+
+
+def pytest_unconfigure(config):
+    if getattr(config, "_legibot_owns_cache", False):
+        shutil.rmtree(os.environ.pop(RUN_CACHE), ignore_errors=True)
 
 RESTAURANT = lj.scenario.restaurant_scenarios()
 

@@ -26,7 +26,7 @@ def aot_dir(tmp_path_factory):
     try:
         yield where
     finally:
-        aot.enable()  # back to the default: follow the compilation cache
+        aot.disable()  # back to the test session's setting (conftest.pytest_configure)
 
 
 @contextlib.contextmanager
@@ -122,4 +122,4 @@ def test_the_default_follows_the_compilation_cache(tmp_path, monkeypatch):
     try:
         assert aot.directory() is None
     finally:
-        aot.enable()
+        aot.disable()  # the test session's setting (conftest.pytest_configure)

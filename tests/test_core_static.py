@@ -51,6 +51,24 @@ def test_baked_grid_matches_the_exact_distance_within_the_stated_bound():
     assert np.max(np.abs(grid - exact)) < cfg.grid_resolution  # and never off by more than a cell
 
 
+def test_scenes_share_one_device_copy_of_a_baked_grid_but_never_a_stale_map():
+    """make_scene copies an unchanged baked static part to the device once (it is read-only); a caller's map, which
+    it may update in place between replans, is copied every time; every leaf is a device array of its own dtype."""
+    cfg = _cfg()
+    a = _scene(cfg)
+    b = make_scene(cfg, goals=[[3.0, 3.0]], target=0, robot_xy=[-2.5, -3.0], static_circles=CIRCLES, segments=SEGMENTS)
+    assert a.grid_sdf is b.grid_sdf and not np.asarray(a.grid_sdf).flags.writeable
+    assert float(b.robot_xy[0]) == -2.5 and float(a.robot_xy[0]) == -3.0  # the small leaves are the scene's own
+    assert all(isinstance(x, jax.Array) and not x.weak_type for x in a)
+    assert [x.dtype for x in a] == [x.dtype for x in jax.tree_util.tree_map(jnp.asarray, jax.device_get(a))]
+    sdf = np.full(cfg.grid_shape, 2.0, np.float32)  # a perceived map, updated in place by its owner
+    grid = (sdf, np.zeros(2), cfg.grid_resolution)
+    first = make_scene(cfg, goals=[[3.0, 3.0]], target=0, robot_xy=[-3.0, -3.0], grid=grid)
+    sdf[:] = 0.5
+    second = make_scene(cfg, goals=[[3.0, 3.0]], target=0, robot_xy=[-3.0, -3.0], grid=grid)
+    assert float(first.grid_sdf.max()) == 2.0 and float(second.grid_sdf.max()) == 0.5
+
+
 def test_grid_too_coarse_or_too_small_is_an_error_naming_the_field():
     with pytest.raises(lj.InputError, match="planner.grid_resolution"):
         _scene(_cfg(0.5))

@@ -49,7 +49,7 @@ def test_run_drives_the_simulated_pepper_and_records_a_bag(tmp_path, capsys, req
     # as `legibot run` plans (its compilation cache on): through the exported program, here in a fresh folder
     # (a warm start once compiled its program a second time there, inside the loop: no plan was in time)
     aot.enable(tmp_path / "aot")
-    request.addfinalizer(aot.enable)  # back to following the compilation cache
+    request.addfinalizer(aot.disable)  # back to the test session's setting (conftest.pytest_configure)
     # the robot's odometry frame is not the map: it woke up somewhere else
     with PepperSim("tcp://127.0.0.1:0", xy=(1.0, -1.0), yaw=0.5) as sim:
         args = parse(["run", "toy-two-goals", "--robot", sim.url, "--planner", "baseline", "--max-time", "8",

@@ -76,11 +76,24 @@ SLIDE_PREFERENCE = 1e-3
 SLIDE_EPS = 1e-6
 
 
+def _last_first(a, xp):
+    """``moveaxis(a, -1, 0)``; for numpy arrays of ≤ 2 dimensions the same view as ``a.T`` (numpy's moveaxis
+    costs ~10 µs of argument checks, and the closed loop calls it thousands of times per run)."""
+    return a.T if xp is np and a.ndim <= 2 else xp.moveaxis(a, -1, 0)
+
+
+def _first_last(a, xp):
+    """``moveaxis(a, 0, -1)`` (see :func:`_last_first`)."""
+    return a.T if xp is np and a.ndim <= 2 else xp.moveaxis(a, 0, -1)
+
+
 def clamp_commands(cmd, prev, limits, dt: float, xp=np):
     """:func:`~legibot_jax.control.controller.clamp_twist` on a batch: ``(..., 3)`` (vx, vy, ω) → clamped."""
     f = np.float64 if xp is np else None
-    cmd, prev = xp.broadcast_arrays(xp.asarray(cmd, dtype=f), xp.asarray(prev, dtype=f))
-    return xp.moveaxis(clamp_twist(xp.moveaxis(cmd, -1, 0), xp.moveaxis(prev, -1, 0), dt, limits, xp), 0, -1)
+    cmd, prev = xp.asarray(cmd, dtype=f), xp.asarray(prev, dtype=f)
+    if cmd.shape != prev.shape:
+        cmd, prev = xp.broadcast_arrays(cmd, prev)
+    return _first_last(clamp_twist(_last_first(cmd, xp), _last_first(prev, xp), dt, limits, xp), xp)
 
 
 def integrate(xy, yaw, cmd, dt: float, xp=np):
@@ -92,8 +105,8 @@ def integrate(xy, yaw, cmd, dt: float, xp=np):
     Returns:
         The new ``xy`` and ``yaw``.
     """
-    xy1, yaw1 = integrate_twist(xp.moveaxis(xy, -1, 0), yaw, xp.moveaxis(cmd, -1, 0), dt, xp)
-    return xp.moveaxis(xy1, 0, -1), yaw1
+    xy1, yaw1 = integrate_twist(_last_first(xy, xp), yaw, _last_first(cmd, xp), dt, xp)
+    return _first_last(xy1, xp), yaw1
 
 
 def braking_steps(limits, dt: float) -> int:
