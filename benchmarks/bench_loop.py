@@ -5,6 +5,8 @@ Run ``python benchmarks/bench_loop.py``; it prints a markdown table. ``run()`` r
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 import legibot_jax as lj
@@ -12,11 +14,24 @@ from legibot_jax.sim import simulate
 from legibot_jax.sim.loop import shared_planner
 
 
+def _scene_build_ms(scn, n: int = 300) -> tuple[float, float]:
+    """Median and p90 of building the scene of a replan (``Scenario.build_scene``, i.e. ``make_scene``), ms."""
+    ts = []
+    for k in range(n):
+        t0 = time.perf_counter()
+        scn.build_scene(robot_xy=scn.robot.xy + 0.001 * (k % 7))
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts) * 1e3), float(np.percentile(ts, 90) * 1e3)
+
+
 def run() -> list[dict]:
     rows = []
     for name in ("restaurant-s1-target0", "restaurant-s2-target1"):
         scn = lj.load_scenario(name)
         shared_planner(scn.config).warmup(scn.scene, scn.weights)
+        med, p90 = _scene_build_ms(scn)
+        rows.append({"benchmark": f"scene build per replan (make_scene) {name}", "value": med, "unit": "ms",
+                     "note": f"p90 {p90:.2f} ms, median of 300"})
         for planner in ("legible", "baseline"):
             r = simulate(scn, planner)
             lat = r.latencies * 1e3

@@ -47,6 +47,25 @@ def test_restaurant_runs_arrive_safely_within_limits(restaurant_runs, name, kind
     assert all(r["status"] in ("converged", "max_iterations") for r in run.replans)
 
 
+def test_run_gif_shows_the_robot_moving_frame_by_frame(restaurant_runs, tmp_path):
+    """animate_run writes one frame per half simulated second (plus a held last frame) of the figure size at its dpi,
+    and the frames follow the run: the robot's disc (dark pixels) moves from the start toward the goal."""
+    from PIL import Image, ImageSequence
+
+    from legibot_jax.sim.animate import animate_run
+
+    run = restaurant_runs["restaurant-s1-target0", "legible"]
+    n = animate_run(run, tmp_path / "run.gif", dpi=50)
+    assert n == len(np.arange(0.0, run.trajectory[-1, 0] + 1e-9, 0.5)) + 3
+    with Image.open(tmp_path / "run.gif") as im:
+        assert im.size == (230, 280)  # figsize (4.6, 5.6) in at 50 dpi
+        frames = [np.asarray(f.convert("L"), float) for f in ImageSequence.Iterator(im)]
+    assert len(frames) >= n - 3  # Pillow may merge the identical held frames into one
+    dark = [np.argwhere(f < 60).mean(axis=0) for f in (frames[0], frames[len(frames) // 2], frames[-1])]
+    assert np.linalg.norm(dark[1] - dark[0]) > 5 and np.linalg.norm(dark[2] - dark[1]) > 5  # pixels (row, column)
+    assert not list(tmp_path.glob("*.tmp*"))  # written atomically
+
+
 @pytest.mark.parametrize("name", [n for n in lj.builtin_scenarios() if not n.startswith("restaurant")])
 def test_other_builtin_scenarios_arrive_without_collision(planner, name):
     scn = lj.load_scenario(name)

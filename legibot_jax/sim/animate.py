@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from PIL import Image
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.patches import Circle, Wedge
 
 from legibot_jax.outputs import atomic_path
@@ -53,8 +53,8 @@ def animate_run(run, out_path, *, fps: float = 5.0, sim_rate: float = 2.0, dpi: 
     tr = run.trajectory
     plans = [r for r in run.replans if "path" in r]
     times = np.arange(0.0, tr[-1, 0] + 1e-9, 1.0 / sim_rate)
-    fig = Figure(figsize=(4.6, 5.6))
-    FigureCanvasAgg(fig)
+    fig = Figure(figsize=(4.6, 5.6), dpi=dpi)
+    canvas = FigureCanvasAgg(fig)
     ax = fig.subplots()
     for x1, y1, x2, y2 in scn.segments:
         ax.plot([x1, x2], [y1, y2], color="k", lw=2)
@@ -101,7 +101,22 @@ def animate_run(run, out_path, *, fps: float = 5.0, sim_rate: float = 2.0, dpi: 
         title.set_text(f"{scn.name} · {run.planner} · t = {t:4.1f} s")
         return []
 
-    anim = FuncAnimation(fig, draw, frames=list(times) + [times[-1]] * 3, blit=False)
+    # Blitting: the figure without the axes' contents (frame, ticks, labels: most of a full draw) is rendered once;
+    # each frame restores it and draws the axes' artists in matplotlib's order (zorder, then insertion), so a frame
+    # costs one draw of ~20 artists instead of matplotlib.animation's two full figure draws.
+    artists = sorted([*ax.patches, *ax.lines, *ax.texts, ax.title], key=lambda a: a.get_zorder())
+    for a in artists:
+        a.set_animated(True)
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    frames = []
+    for t in list(times) + [times[-1]] * 3:  # hold the last frame
+        draw(t)
+        canvas.restore_region(background)
+        for a in artists:
+            fig.draw_artist(a)
+        frames.append(Image.frombuffer("RGBA", canvas.get_width_height(), bytes(canvas.buffer_rgba()), "raw",
+                                       "RGBA", 0, 1))
     with atomic_path(out_path) as tmp:
-        anim.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
+        frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
     return len(times) + 3
