@@ -549,7 +549,7 @@ def _device_grid(sdf: np.ndarray) -> jax.Array:
         return hit[1]
     if len(_DEVICE_GRIDS) > 16:
         _DEVICE_GRIDS.clear()
-    dev = jax.device_put(np.asarray(sdf, np.float32))
+    dev = jax.device_put(sdf)  # float32 on every path: baked, disabled or a validated map
     _DEVICE_GRIDS[id(sdf)] = (sdf, dev)
     return dev
 

@@ -12,7 +12,8 @@ import pytest
 import legibot_jax as lj
 from legibot_jax import costs, optimize
 from legibot_jax.geometry import grid_distance
-from legibot_jax.scenario import MAX_GRID_ERROR, Person, grid_error_bound, make_scene, static_grid_shape
+from legibot_jax.scenario import (MAX_GRID_ERROR, Person, bake_static_grid, grid_error_bound, make_scene,
+                                  static_grid_shape)
 
 SEGMENTS = np.array([[-2.0, -1.0, 2.0, -1.0], [2.0, -1.0, 2.5, 2.0], [0.0, 1.0, 0.0, 1.0]])
 CIRCLES = np.array([[0.5, 0.5, 0.3], [-1.5, 1.5, 0.6]])
@@ -57,7 +58,9 @@ def test_scenes_share_one_device_copy_of_a_baked_grid_but_never_a_stale_map():
     cfg = _cfg()
     a = _scene(cfg)
     b = make_scene(cfg, goals=[[3.0, 3.0]], target=0, robot_xy=[-2.5, -3.0], static_circles=CIRCLES, segments=SEGMENTS)
-    assert a.grid_sdf is b.grid_sdf and not np.asarray(a.grid_sdf).flags.writeable
+    assert a.grid_sdf is b.grid_sdf
+    baked, _, _ = bake_static_grid(tuple(cfg.grid_shape), cfg.grid_resolution, CIRCLES, SEGMENTS)
+    assert not baked.flags.writeable  # the shared numpy grid cannot be changed under the scenes that read it
     assert float(b.robot_xy[0]) == -2.5 and float(a.robot_xy[0]) == -3.0  # the small leaves are the scene's own
     assert all(isinstance(x, jax.Array) and not x.weak_type for x in a)
     assert [x.dtype for x in a] == [x.dtype for x in jax.tree_util.tree_map(jnp.asarray, jax.device_get(a))]
