@@ -127,8 +127,7 @@ def scenario_obstacles(scenario, t: float | None = None, *, observer_radius: flo
     """
     circles = [np.asarray(scenario.circles, np.float64).reshape(-1, 3)]
     if observer_radius is not None and scenario.observers:
-        oxy = np.array([o.xy for o in scenario.observers], np.float64).reshape(-1, 2)
-        circles.append(np.c_[oxy, np.full(len(oxy), float(observer_radius))])
+        circles.append(observer_bodies(scenario, observer_radius))
     n_static = sum(len(c) for c in circles)
     vel = [np.zeros((n_static, 2))]
     if t is not None and scenario.people:
@@ -139,7 +138,14 @@ def scenario_obstacles(scenario, t: float | None = None, *, observer_radius: flo
                      np.asarray(scenario.segments, np.float64).reshape(-1, 4), scenario.grid)
 
 
-def clearance(scenario, points, times=None, *, observer_radius: float | None = None) -> np.ndarray:
+def observer_bodies(scenario, radius: float = PERSON_RADIUS) -> np.ndarray:
+    """The seated observers as ``(K, 3)`` circle rows (x, y, ``radius``), in the scenario's order."""
+    oxy = np.array([o.xy for o in scenario.observers], np.float64).reshape(-1, 2)
+    return np.c_[oxy, np.full(len(oxy), float(radius))]
+
+
+def clearance(scenario, points, times=None, *, observer_radius: float | None = None,
+              static: Obstacles | None = None) -> np.ndarray:
     r"""Clearance :math:`c(q, t)` of the scenario's robot disc to the scenario's obstacles (module docstring).
 
     Args:
@@ -148,6 +154,8 @@ def clearance(scenario, points, times=None, *, observer_radius: float | None = N
         times: ``(...)`` scenario times of the points, s (broadcast; a number for all of them); ``None``
             measures against the static map alone (no walker has a position without a time).
         observer_radius: Count the seated observers as bodies of this radius too, m (the collision check).
+        static: ``scenario_obstacles(scenario, None, observer_radius=observer_radius)`` when the caller has
+            built it already (a control loop asks every tick; the answer is the same).
 
     Returns:
         ``(...)`` clearances, m (negative: overlap; ``inf`` without obstacles).
@@ -156,7 +164,9 @@ def clearance(scenario, points, times=None, *, observer_radius: float | None = N
     shape = p.shape[:-1]
     p = p.reshape(-1, 2)
     radius = float(scenario.robot.radius)
-    out = disc_clearance(p, 0.0, scenario_obstacles(scenario, None, observer_radius=observer_radius), radius)
+    if static is None:
+        static = scenario_obstacles(scenario, None, observer_radius=observer_radius)
+    out = disc_clearance(p, 0.0, static, radius)
     if times is None or not scenario.people:
         return out.reshape(shape)
     # the walkers, at each distinct time (min over the union = min of the two parts)
@@ -168,3 +178,30 @@ def clearance(scenario, points, times=None, *, observer_radius: float | None = N
         walkers = Obstacles(np.c_[pxy, prad], np.zeros((len(prad), 2)), none)
         out[at] = np.minimum(out[at], disc_clearance(p[at], 0.0, walkers, radius))
     return out.reshape(shape)
+
+
+class CollisionCheck:
+    r"""The closed loop's ground-truth check of one scenario, its static obstacles built once.
+
+    ``check(xy, t)`` gives the clearance :math:`c(q, t)` of :func:`clearance` (observers aside: the run's
+    ``min_clearance``) and whether the robot's disc overlaps anything, the observers' bodies
+    (:data:`PERSON_RADIUS`) included. The overlap test is the clearance with the observers,
+    :math:`\min(c, c_{obs}) < 0`, computed as :math:`c < 0 \lor c_{obs} < 0` with :math:`c_{obs}` the
+    clearance to the observers alone: every distance is the same number, and a minimum is exact.
+
+    Args:
+        scenario: The scenario (its ground truth).
+    """
+
+    def __init__(self, scenario):
+        self.scenario = scenario
+        self.radius = float(scenario.robot.radius)
+        self.static = scenario_obstacles(scenario)
+        bodies = observer_bodies(scenario)
+        self.bodies = Obstacles(bodies, np.zeros((len(bodies), 2)), np.zeros((0, 4))) if len(bodies) else None
+
+    def check(self, xy, t: float) -> tuple[float, bool]:
+        """``(clearance m, collided)`` of the robot at ``xy`` ``(2,)`` at scenario time ``t``."""
+        c = float(clearance(self.scenario, xy, t, static=self.static))
+        hit = c < 0 or (self.bodies is not None and float(disc_clearance(xy, 0.0, self.bodies, self.radius)) < 0)
+        return c, bool(hit)

@@ -75,6 +75,13 @@ def _jitted(name: str):
 @pytest.mark.parametrize("case", CASES)
 @pytest.mark.parametrize("name", list(costs.TERMS) + ["C_LA"])
 def test_check_grads_every_term(case, name):
+    """check_grads of every term to order 2, forward and reverse; C_LA to order 1.
+
+    C_LA is the weighted sum of the terms (``costs.legible_cost``, asserted by
+    ``test_c_la_is_the_weighted_sum_of_the_terms``), so its second derivatives are the weighted sums of the
+    terms' checked here one by one; its own order-2 program (the Hessian of every term at once) took 50 s to
+    compile alone and 150 s beside another CI worker, for no check the terms' do not make.
+    """
     with jax.enable_x64(True):
         scene = _f64(_scene(case if case != "zero_steps" else "random"))
         weights = _f64(lj.make_weights())
@@ -88,7 +95,26 @@ def test_check_grads_every_term(case, name):
 
         value = f(path)
         assert np.isfinite(float(value))
-        check_grads(f, (path,), order=2, modes=("fwd", "rev"), atol=2e-3, rtol=2e-3, eps=1e-6)
+        check_grads(f, (path,), order=1 if name == "C_LA" else 2, modes=("fwd", "rev"), atol=2e-3, rtol=2e-3,
+                    eps=1e-6)
+
+
+def test_c_la_is_the_weighted_sum_of_the_terms():
+    """``legible_cost`` is Σ_k w_k·term_k over the registry (so every derivative of C_LA is the terms' sum)."""
+    scene = _scene("random")
+    weights = lj.make_weights(lambda_sim=3.0, lambda_fov=0.5)
+    path = jnp.asarray(_path(scene, "random"), jnp.float32)
+    ctx = costs.CostContext(scene.goals[0], jnp.stack([path + 0.05 * k for k in range(CFG.max_goals)]))
+
+    @jax.jit  # one program (eager, each op would compile on its own: 10 s)
+    def values(path, scene, weights, ctx):
+        return (costs.legible_cost(path, scene, weights, ctx, CFG),
+                [getattr(weights, t.weight) * t.fn(path, scene, weights, ctx, CFG) for t in costs.TERMS.values()])
+
+    total, parts = jax.device_get(values(path, scene, weights, ctx))
+    total, parts = float(total), [float(p) for p in parts]
+    assert len(parts) == len(costs.TERMS) >= 9 and sum(abs(p) > 0 for p in parts) >= 5
+    assert total == pytest.approx(sum(parts), rel=1e-5, abs=1e-6)
 
 
 @pytest.mark.parametrize("case", CASES)

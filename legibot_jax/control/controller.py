@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 
 from legibot_jax.control.limits import RobotLimits
+from legibot_jax.control.xp import clip, stack
 from legibot_jax.stack.messages import CmdVel, Odom
 
 
@@ -31,7 +32,7 @@ def sample_path(path, dt: float, tau, xp=np):
     n = path.shape[0]
     s = tau / dt
     past = s >= n - 1
-    s = xp.clip(s, 0.0, n - 1)
+    s = clip(s, 0.0, n - 1, xp)
     i = xp.minimum(xp.floor(s), n - 2).astype(np.int32)
     f = s - i
     pos = path[i] * (1 - f) + path[i + 1] * f
@@ -74,10 +75,10 @@ def clamp_twist(cmd, prev, dt: float, limits: RobotLimits, xp=np):
     dv_max = limits.max_accel * dt
     k = xp.where(dv > dv_max, dv_max / xp.maximum(dv, 1e-12), 1.0)
     vx, vy = prev[0] + dvx * k, prev[1] + dvy * k
-    wz = xp.clip(wz, -limits.max_omega, limits.max_omega)
+    wz = clip(wz, -limits.max_omega, limits.max_omega, xp)
     dw_max = limits.max_alpha * dt
-    wz = xp.clip(wz, prev[2] - dw_max, prev[2] + dw_max)
-    return xp.stack([vx, vy, wz])
+    wz = clip(wz, prev[2] - dw_max, prev[2] + dw_max, xp)
+    return stack([vx, vy, wz], xp)
 
 
 def follow(path, dt: float, tau, xy, yaw, prev, control_dt: float, limits: RobotLimits, k_pos: float = 1.2,
@@ -114,7 +115,7 @@ def follow(path, dt: float, tau, xy, yaw, prev, control_dt: float, limits: Robot
         vy = vx * 0.0
     else:
         vx, vy = c * v[0] + s * v[1], -s * v[0] + c * v[1]
-    return clamp_twist(xp.stack([vx, vy, wz]), prev, control_dt, limits, xp)
+    return clamp_twist(stack([vx, vy, wz], xp), prev, control_dt, limits, xp)
 
 
 @dataclasses.dataclass

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from legibot_jax.control.xp import stack
+
 
 def integrate_twist(xy, yaw, cmd, dt: float, xp=np):
     r"""Pose after a constant robot-frame twist (vx, vy, ω) held for ``dt`` (exact; array-generic).
@@ -26,5 +28,5 @@ def integrate_twist(xy, yaw, cmd, dt: float, xp=np):
     y1 = yaw + wz * dt
     sx = xp.where(straight, xp.cos(yaw) * dt, (xp.sin(y1) - xp.sin(yaw)) / w)
     cx = xp.where(straight, xp.sin(yaw) * dt, (xp.cos(yaw) - xp.cos(y1)) / w)
-    xy1 = xy + xp.stack([vx * sx - vy * cx, vx * cx + vy * sx])
+    xy1 = xy + stack([vx * sx - vy * cx, vx * cx + vy * sx], xp)
     return xy1, xp.arctan2(xp.sin(y1), xp.cos(y1))

@@ -58,6 +58,7 @@ import numpy as np
 from legibot_jax.obstacles import PERSON_RADIUS, Obstacles, disc_clearance, scenario_obstacles
 from legibot_jax.control.controller import clamp_twist
 from legibot_jax.control.kinematics import integrate_twist
+from legibot_jax.control.xp import first_last, last_first
 
 __all__ = ["PERSON_RADIUS", "SAFETY_MARGIN", "SAFETY_SCALES", "SLIDE_BOUNCE", "Obstacles", "SafetyFilter",
            "braking_steps", "clamp_commands", "clearance_normal", "disc_clearance", "integrate", "safe_command",
@@ -76,24 +77,13 @@ SLIDE_PREFERENCE = 1e-3
 SLIDE_EPS = 1e-6
 
 
-def _last_first(a, xp):
-    """``moveaxis(a, -1, 0)``; for numpy arrays of ≤ 2 dimensions the same view as ``a.T`` (numpy's moveaxis
-    costs ~10 µs of argument checks, and the closed loop calls it thousands of times per run)."""
-    return a.T if xp is np and a.ndim <= 2 else xp.moveaxis(a, -1, 0)
-
-
-def _first_last(a, xp):
-    """``moveaxis(a, 0, -1)`` (see :func:`_last_first`)."""
-    return a.T if xp is np and a.ndim <= 2 else xp.moveaxis(a, 0, -1)
-
-
 def clamp_commands(cmd, prev, limits, dt: float, xp=np):
     """:func:`~legibot_jax.control.controller.clamp_twist` on a batch: ``(..., 3)`` (vx, vy, ω) → clamped."""
     f = np.float64 if xp is np else None
     cmd, prev = xp.asarray(cmd, dtype=f), xp.asarray(prev, dtype=f)
     if cmd.shape != prev.shape:
         cmd, prev = xp.broadcast_arrays(cmd, prev)
-    return _first_last(clamp_twist(_last_first(cmd, xp), _last_first(prev, xp), dt, limits, xp), xp)
+    return first_last(clamp_twist(last_first(cmd, xp), last_first(prev, xp), dt, limits, xp), xp)
 
 
 def integrate(xy, yaw, cmd, dt: float, xp=np):
@@ -105,8 +95,8 @@ def integrate(xy, yaw, cmd, dt: float, xp=np):
     Returns:
         The new ``xy`` and ``yaw``.
     """
-    xy1, yaw1 = integrate_twist(_last_first(xy, xp), yaw, _last_first(cmd, xp), dt, xp)
-    return _first_last(xy1, xp), yaw1
+    xy1, yaw1 = integrate_twist(last_first(xy, xp), yaw, last_first(cmd, xp), dt, xp)
+    return first_last(xy1, xp), yaw1
 
 
 def braking_steps(limits, dt: float) -> int:
@@ -120,7 +110,9 @@ def stopping_rollout(xy, yaw, cmds, limits, dt: float, xp=np):
     .. math:: u_0 = \text{cmd}_k,\quad u_{i+1} = \operatorname{clamp}(0;\ u_i),\quad
         q_{i+1} = \operatorname{integrate}(q_i, u_i, dt),\quad i = 0 \ldots n
 
-    Array-generic: a Python loop for numpy, ``lax.scan`` over the same step for ``jax.numpy``.
+    Array-generic: a Python loop for numpy, ``lax.scan`` over the same step for ``jax.numpy``. The numpy loop
+    stops stepping once every candidate is at rest (all commands exactly 0, a state braking keeps) and repeats
+    the last positions: the same numbers, since a zero twist moves the robot by exactly 0.
 
     Returns:
         ``(K, n + 1, 2)`` positions at the end of each step, ``n = braking_steps(limits, dt)``.
@@ -141,6 +133,9 @@ def stopping_rollout(xy, yaw, cmds, limits, dt: float, xp=np):
     if xp is np:
         out, state = [], (pos, th, cmds)
         for _ in range(n):
+            if not state[2].any():  # every candidate at rest: braking keeps the command 0 and the position
+                out.extend([state[0]] * (n - len(out)))  # exactly (q + 0), so the remaining steps are copies
+                break
             state = step(state)
             out.append(state[0])
         return np.stack(out, axis=1)
@@ -307,12 +302,13 @@ class SafetyFilter:
         self.margin = float(margin)
         radii = [PERSON_RADIUS] + [float(p.radius) for p in scenario.people]
         self.person_radius = max(radii) if person_radius is None else float(person_radius)
+        self._static = scenario_obstacles(scenario)  # the static map, built once (walkers come from /humans)
         self.interventions = 0  # control steps at which the request was slowed or stopped
         self.unsafe = 0  # control steps at which no candidate was safe (braking was sent)
 
     def obstacles(self, t: float) -> Obstacles:
         """The obstacles at time ``t``: static map plus the latest people, advanced to ``t``."""
-        static = scenario_obstacles(self.scenario)  # the static map (walkers come from /humans)
+        static = self._static
         circles, vel = static.circles, static.circle_vel
         humans = self.bus.latest("/humans") if self.bus is not None else None
         if humans is not None and len(humans.xy):

@@ -19,7 +19,7 @@ from legibot_jax.errors import InputError
 from legibot_jax.planner import LegibilityPlanner
 from legibot_jax.control.controller import TrajectoryController
 from legibot_jax.control.limits import RobotLimits
-from legibot_jax.obstacles import PERSON_RADIUS, Obstacles, clearance, scenario_obstacles
+from legibot_jax.obstacles import PERSON_RADIUS, CollisionCheck, Obstacles, clearance, scenario_obstacles
 from legibot_jax.control.safety import SafetyFilter
 from legibot_jax.scenario import Scenario
 from legibot_jax.stack.nodes import ControllerNode, PlannerNode, WorldNode
@@ -305,6 +305,7 @@ def run_closed_loop(scenario: Scenario, drive, *, planner: str = "legible", weig
         max_time = 3.0 * d / max(scenario.robot.max_speed, 0.05) + 20.0
 
     traj, cmds = [], []
+    ground_truth = CollisionCheck(scenario)  # clearance_at and its observers=True twin, static part built once
     reached, collisions, min_clear, reason = False, 0, math.inf, "timeout"
     wall0 = time.perf_counter()
     k = 0
@@ -315,10 +316,9 @@ def run_closed_loop(scenario: Scenario, drive, *, planner: str = "legible", weig
             odom = dataclasses.replace(odom, stamp=t)
             bus.publish("/odom", odom)
             traj.append([t, odom.xy[0], odom.xy[1], odom.yaw])
-            c = clearance_at(scenario, odom.xy, t)
+            c, hit = ground_truth.check(odom.xy, t)
             min_clear = min(min_clear, c)
-            collisions += int(c < 0 or (len(scenario.observers) > 0
-                                        and clearance_at(scenario, odom.xy, t, observers=True) < 0))
+            collisions += int(hit)
             target = scenario.goals[pnode.target]
             if np.linalg.norm(odom.xy - target.xy) <= scenario.robot.arrive_distance:
                 reached, reason = True, "arrived"
