@@ -77,7 +77,8 @@ def animate_run(run, out_path, *, fps: float = 5.0, sim_rate: float = 2.0, dpi: 
     done_line, = ax.plot([], [], "-", lw=2.5, color=LEGIBLE_COLOUR if run.planner == "legible" else BASELINE_COLOUR)
     robot = ax.add_patch(Circle(scn.robot.xy, scn.robot.radius, color="k", alpha=0.85, zorder=7))
     heading, = ax.plot([], [], "w-", lw=2, zorder=8)
-    title = ax.set_title("")
+    ax.set_title(f"{scn.name} · {run.planner}")  # static: drawn once, with the frame
+    clock = fig.text(0.98, 0.995, "", ha="right", va="top", fontsize=9)  # above the axes: the only text per frame
     plan_t = np.array([p["t"] for p in plans]) if plans else np.zeros(0)
 
     def draw(t):
@@ -98,13 +99,14 @@ def animate_run(run, out_path, *, fps: float = 5.0, sim_rate: float = 2.0, dpi: 
         x, y, yaw = tr[k, 1:]
         robot.center = (x, y)
         heading.set_data([x, x + 0.3 * math.cos(yaw)], [y, y + 0.3 * math.sin(yaw)])
-        title.set_text(f"{scn.name} · {run.planner} · t = {t:4.1f} s")
+        clock.set_text(f"t = {t:4.1f} s")
         return []
 
-    # Blitting: the figure without the axes' contents (frame, ticks, labels: most of a full draw) is rendered once;
-    # each frame restores it and draws the axes' artists in matplotlib's order (zorder, then insertion), so a frame
-    # costs one draw of ~20 artists instead of matplotlib.animation's two full figure draws.
-    artists = sorted([*ax.patches, *ax.lines, *ax.texts, ax.title], key=lambda a: a.get_zorder())
+    # Blitting: the figure without the axes' contents (frame, ticks, labels, the title: most of a full draw) is
+    # rendered once; each frame restores it and draws the axes' artists in matplotlib's order (zorder, then
+    # insertion), so a frame costs one draw of ~20 artists and a short clock text instead of matplotlib.animation's
+    # two full figure draws.
+    artists = sorted([*ax.patches, *ax.lines, *ax.texts], key=lambda a: a.get_zorder()) + [clock]
     for a in artists:
         a.set_animated(True)
     canvas.draw()
