@@ -321,10 +321,11 @@ def cold_rows() -> list[dict]:
         _cold(cache)  # fill the cache (both the exported program and the executable)
         _cold(cache, exported=False)
         second = {True: [], False: []}
-        for _ in range(3):  # alternated: before (trace + lower + cache fetch) and after (exported program)
+        for _ in range(3):  # alternated: before (trace + lower + cache fetch) and after (the stored executable)
             for e in (False, True):
                 second[e].append(_cold(cache, exported=e)[1])
-        for e, label in ((False, "before: trace + lower + cache fetch"), (True, "after: exported program (aot)")):
+        for e, label in ((False, "before: trace + lower + cache fetch"),
+                         (True, "after: exported program and its executable (aot)")):
             rows.append({"benchmark": f"first plan, persistent cache warm, {label}", "value": float(np.median(second[e])),
                          "unit": "s", "note": "what a second CLI run pays (median of 3, alternated; goal ≤ 0.5 s)"})
     return rows

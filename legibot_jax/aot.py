@@ -13,6 +13,14 @@ The file name's key digests everything the traced program depends on:
 so an edited planner, a term registered at run time, another capacity or another JAX never loads a
 stale program. A file that does not deserialise is exported again and overwritten.
 
+Beside it, the compiled executable itself is stored (``plan_step-<key>-<machine>.xla``,
+:mod:`jax.experimental.serialize_executable`): a later process on the same machine loads it and plans
+at once, with no lowering and no compile-cache lookup (together ≈ 0.7 s of a second process's first plan).
+Executables are compiled for the host CPU, so ``<machine>`` digests what one depends on beyond the program:
+the CPU's model and feature flags, ``XLA_FLAGS``, the device kind and count. A missing or unreadable one is
+compiled (a persistent-cache hit when the cache is on) and written again. Like JAX's own cache, these files
+are loaded with :mod:`pickle`: keep the folder as private as the cache.
+
 The exported programs live in ``aot/`` inside JAX's persistent compilation cache folder
 (``jax_compilation_cache_dir``, set by :func:`legibot_jax.cli.enable_compilation_cache`) whenever that cache
 is on, or in the folder given to :func:`enable`; :func:`disable` turns them off whatever the cache.
@@ -26,6 +34,8 @@ import functools
 import hashlib
 import json
 import os
+import pickle
+import types
 from pathlib import Path
 
 import jax
@@ -80,17 +90,39 @@ def _source_digest() -> str:
     return h.hexdigest()
 
 
+def _code_digest(code: types.CodeType, h) -> None:
+    """Feed ``code``'s bytecode, names and constants to ``h``, nested functions' code objects recursively.
+
+    Only what is the same in every process goes in: a nested code object's ``repr`` holds its memory address,
+    and a frozenset's holds its members in hash order, which string hashing randomises per process.
+    """
+    h.update(code.co_code)
+    h.update("|".join(code.co_names).encode())
+    _consts_digest(code.co_consts, h)
+
+
+def _consts_digest(consts, h) -> None:
+    for c in consts:
+        if isinstance(c, types.CodeType):
+            _code_digest(c, h)
+        elif isinstance(c, (tuple, frozenset)):
+            h.update(b"(")
+            _consts_digest(c if isinstance(c, tuple) else sorted(c, key=repr), h)
+            h.update(b")")
+        else:
+            h.update(repr(c).encode())
+
+
 def _registry_digest() -> str:
     """The registered terms (name, role, function and its bytecode) and weight names: a term added at run time
-    from outside the package changes the program."""
+    from outside the package changes the program. The same in every process (:func:`_code_digest`)."""
     h = hashlib.sha256()
     for name, t in registry.TERMS.items():
         code = getattr(t.fn, "__code__", None)
         h.update(f"{name}|{t.task}|{t.weight}|{getattr(t.fn, '__module__', '')}.{getattr(t.fn, '__qualname__', '')}"
                  .encode())
         if code is not None:
-            h.update(code.co_code)
-            h.update(repr(code.co_consts).encode())
+            _code_digest(code, h)
     h.update("|".join(registry.weight_names()).encode())
     return h.hexdigest()
 
@@ -130,6 +162,47 @@ def _export(config: PlannerConfig, in_tree, leaves, path: Path):
     return exported, sorted(names)
 
 
+@functools.lru_cache(maxsize=1)
+def _machine_digest() -> str:
+    """sha256 of what a compiled executable depends on beyond its program: CPU model and flags, XLA flags,
+    the backend's device kind and count (computed once per process)."""
+    cpu = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = "".join(sorted({line for line in f if line.startswith(("model name", "flags", "Features"))}))
+    except OSError:  # not Linux: the platform's own description
+        import platform
+
+        cpu = f"{platform.machine()}|{platform.processor()}"
+    dev = jax.devices()
+    parts = [cpu, os.environ.get("XLA_FLAGS", ""), dev[0].device_kind, str(len(dev)), jax.default_backend()]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+
+def _load_executable(path: Path):
+    """The compiled executable stored at ``path``, or None when it is missing or does not load."""
+    from jax.experimental import serialize_executable
+
+    try:
+        blob, in_tree, out_tree = pickle.loads(path.read_bytes())
+        return serialize_executable.deserialize_and_load(blob, in_tree, out_tree)
+    except Exception:  # missing, truncated, from another JAX: compile again
+        return None
+
+
+def _save_executable(compiled, path: Path) -> None:
+    """Store ``compiled`` at ``path`` (atomically); a backend that cannot serialise it leaves no file."""
+    from jax.experimental import serialize_executable
+
+    try:
+        data = pickle.dumps(serialize_executable.serialize(compiled))
+    except Exception:
+        return
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
 def _load(path: Path):
     """(exported, cost names) from ``path``, or None when it is missing or does not deserialise."""
     try:
@@ -149,8 +222,8 @@ def plan_step(args: tuple, config: PlannerConfig) -> Plan:
         config: Static config.
 
     Returns:
-        The same Plan as ``plan_step`` (the same program, compiled once per process or fetched from the
-        persistent cache).
+        The same Plan as ``plan_step`` (the same program: loaded as a compiled executable, or compiled once
+        per process, a persistent-cache hit when the cache is on).
     """
     leaves, in_tree = jax.tree_util.tree_flatten(args)
     avals = tuple(jax.typeof(x) for x in leaves)
@@ -161,12 +234,19 @@ def plan_step(args: tuple, config: PlannerConfig) -> Plan:
         if where is None:
             raise RuntimeError("legibot_jax.aot is off: enable the compilation cache or call aot.enable(directory)")
         path = where / f"plan_step-{program_key(config, in_tree, avals)[:40]}.bin"
+        xpath = path.with_name(f"{path.stem}-{_machine_digest()[:16]}.xla")
+        fn = _load_executable(xpath)
         got = _load(path)
-        exported, names = got if got is not None else _export(config, in_tree, leaves, path)
-        # One input sharding for every call: a warm start's leaves are the previous plan's (committed) outputs,
-        # the cold plan's are not, and without it the second call compiled the same program again (≈ 10 s
-        # inside the control loop, whose first plans were then all late).
-        one = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-        entry = _LOADED[k] = (jax.jit(exported.call, in_shardings=one), _plan_tree(names))
+        if fn is None or got is None:
+            exported, names = got if got is not None else _export(config, in_tree, leaves, path)
+            # One input sharding for every call: a warm start's leaves are the previous plan's (committed)
+            # outputs, the cold plan's are not, and without it the second call compiled the same program again
+            # (≈ 10 s inside the control loop, whose first plans were then all late).
+            one = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+            fn = jax.jit(exported.call, in_shardings=one).lower(*leaves).compile()
+            _save_executable(fn, xpath)
+        else:
+            names = got[1]
+        entry = _LOADED[k] = (fn, _plan_tree(names))
     fn, out_tree = entry
     return jax.tree_util.tree_unflatten(out_tree, fn(*leaves))

@@ -72,18 +72,56 @@ def test_exported_plans_equal_traced_ones_and_a_second_load_reads_the_file(aot_d
     np.testing.assert_allclose(np.asarray(first.path), np.asarray(ref.path), atol=1e-5)
     assert set(first.costs) == set(ref.costs)
     assert np.all(np.isfinite(np.asarray(warm.path)))
-    aot.enable(aot_dir)  # a fresh process: nothing loaded, the file is read back
-    again = jax.block_until_ready(lj.LegibilityPlanner(cfg).plan(scene, scn.weights))
-    np.testing.assert_allclose(np.asarray(again.path), np.asarray(first.path), atol=1e-6)
+    assert len(list(aot_dir.glob("plan_step-*.xla"))) == 1  # and its compiled executable, for this machine
+    aot.enable(aot_dir)  # a fresh process: nothing loaded, the files are read back
+    with compiles() as n:
+        again = jax.block_until_ready(lj.LegibilityPlanner(cfg).plan(scene, scn.weights))
+    assert n == [], n  # the executable is loaded, not compiled
+    np.testing.assert_array_equal(np.asarray(again.path), np.asarray(first.path))  # the same executable
     assert int(again.status) == int(first.status)
+
+
+LOAD_SCRIPT = """
+import sys, jax, numpy as np
+import legibot_jax as lj
+from legibot_jax import aot
+aot.enable(sys.argv[1])
+scn = lj.load_scenario("toy-two-goals")
+cfg = scn.config.replace(task_iters=10, legible_iters=10, warm_iters=5)
+planner, scene, weights = lj.LegibilityPlanner(cfg), scn.build_scene(cfg), scn.weights
+seen = []  # the plan's compiles (building the scene compiles small helpers of its own)
+jax.monitoring.register_event_duration_secs_listener(
+    lambda event, duration, **_: seen.append(event) if event == "/jax/core/compile/backend_compile_duration" else None)
+plan = jax.block_until_ready(planner.plan(scene, weights))
+np.save(sys.argv[2], np.asarray(plan.path))
+print("compiles", len(seen))
+"""
+
+
+def test_a_second_process_loads_the_executable_and_compiles_nothing(aot_dir, tmp_path):
+    """What a second CLI run does: a fresh process finds the program's files, plans at once (no XLA compile, no
+    lowering) and gets the first process's plan, bit for bit."""
+    import os
+    import subprocess
+    import sys
+
+    scn, cfg = _small()
+    scene = scn.build_scene(cfg)
+    here = jax.block_until_ready(lj.LegibilityPlanner(cfg).plan(scene, scn.weights))
+    assert list(aot_dir.glob("plan_step-*.xla"))
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "LEGIBOT_JAX_CACHE": "off"}
+    out = subprocess.run([sys.executable, "-c", LOAD_SCRIPT, str(aot_dir), str(tmp_path / "path.npy")],
+                         capture_output=True, text=True, env=env, timeout=180)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[-2:] == ["compiles", "0"], out.stdout
+    np.testing.assert_array_equal(np.load(tmp_path / "path.npy"), np.asarray(here.path))
 
 
 def test_counts_and_weights_change_without_a_new_program(aot_dir):
     scn, cfg = _small()
     planner = lj.LegibilityPlanner(cfg)
     jax.block_until_ready(planner.plan(scn.build_scene(cfg), scn.weights))  # loaded (or exported) once
-    sizes = lambda: {k: fn._cache_size() for k, (fn, _) in aot._LOADED.items()}  # noqa: E731
-    loaded, files = sizes(), sorted(aot_dir.glob("plan_step-*.bin"))
+    loaded, files = dict(aot._LOADED), sorted(aot_dir.glob("plan_step-*.bin"))
     rng = np.random.default_rng(0)
     with compiles() as n:
         for k in range(3):
@@ -92,7 +130,8 @@ def test_counts_and_weights_change_without_a_new_program(aot_dir):
             plan = jax.block_until_ready(planner.plan(scene, lj.make_weights(lambda_sim=float(k))))
             assert np.all(np.isfinite(np.asarray(plan.path)))
     assert n == [], n  # no XLA compile: counts and weights within capacity run the loaded program
-    assert sizes() == loaded and set(loaded.values()) == {1}  # no new program, each compiled once
+    assert aot._LOADED.keys() == loaded.keys()  # no new program
+    assert all(aot._LOADED[k][0] is fn for k, (fn, _) in loaded.items())
     assert sorted(aot_dir.glob("plan_step-*.bin")) == files
 
 
@@ -104,12 +143,15 @@ def test_another_config_is_another_program_and_a_corrupt_file_is_exported_again(
     jax.block_until_ready(lj.LegibilityPlanner(other).plan(scn.build_scene(other), scn.weights))
     files = sorted(aot_dir.glob("plan_step-*.bin"))
     assert len(files) == 2  # this module's configs: cfg's program and other's
-    for f in files:
+    executables = sorted(aot_dir.glob("plan_step-*.xla"))
+    assert len(executables) == 2
+    for f in files + executables:
         f.write_bytes(b"not a program")
     aot.enable(aot_dir)
     plan = jax.block_until_ready(lj.LegibilityPlanner(cfg).plan(scene, scn.weights))
     assert np.all(np.isfinite(np.asarray(plan.path)))
-    assert any(f.read_bytes() != b"not a program" for f in files)
+    assert any(f.read_bytes() != b"not a program" for f in files)  # exported again,
+    assert any(f.read_bytes() != b"not a program" for f in executables)  # and compiled again
 
 
 def test_the_default_follows_the_compilation_cache(tmp_path, monkeypatch):
@@ -123,3 +165,35 @@ def test_the_default_follows_the_compilation_cache(tmp_path, monkeypatch):
         assert aot.directory() is None
     finally:
         aot.disable()  # the test session's setting (conftest.pytest_configure)
+
+
+KEY_SCRIPT = """
+import jax, numpy as np
+import legibot_jax as lj
+from legibot_jax import aot
+scn = lj.load_scenario("toy-two-goals")
+cfg = scn.config
+p = lj.LegibilityPlanner(cfg)
+args = (scn.scene, scn.weights, p._cold_path, p._cold_expected, p._false, np.float32(0.0), p._cold_lanes, p._zero)
+leaves, tree = jax.tree_util.tree_flatten(args)
+print(aot.program_key(cfg, tree, tuple(jax.typeof(x) for x in leaves)))
+"""
+
+
+def test_the_program_key_is_the_same_in_every_process():
+    """A second process finds the first one's file: the key digests nothing process-specific. (Terms with nested
+    functions, such as C_obs and C_app, once put their code objects' memory addresses into it, so every process
+    exported and compiled again.)"""
+    import os
+    import subprocess
+    import sys
+
+    keys = set()
+    for seed in ("1", "2"):  # string hashing (frozenset order) differs between the two
+        env = {**os.environ, "PYTHONHASHSEED": seed, "JAX_PLATFORMS": "cpu", "LEGIBOT_JAX_CACHE": "off"}
+        out = subprocess.run([sys.executable, "-c", KEY_SCRIPT], capture_output=True, text=True, env=env, timeout=120)
+        assert out.returncode == 0, out.stderr
+        keys.add(out.stdout.split()[-1])
+    assert len(keys) == 1 and len(next(iter(keys))) == 64
+    assert any(isinstance(c, type(test_the_program_key_is_the_same_in_every_process.__code__)) for t in lj.costs.TERMS.values()
+               for c in t.fn.__code__.co_consts)  # the case the key must survive is really there

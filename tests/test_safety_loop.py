@@ -8,6 +8,7 @@ task terms and λ at their maxima) reuses the session's compiled restaurant plan
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -225,6 +226,56 @@ def test_the_one_clearance_counts_the_static_map_and_the_walkers_at_their_time()
     assert clearance(scn, np.array([3.0, 1.6]), 0.0) == pytest.approx(3.5 - 1.6 - 0.3)   # the wall
     obs = scenario_obstacles(scn, 5.0, observer_radius=0.3)
     assert obs.circles.shape == (3, 3) and obs.circle_vel[2].tolist() == pytest.approx([0.0, 0.4])
+
+
+def test_the_loops_collision_check_is_clearance_at_with_and_without_the_observers():
+    """``CollisionCheck`` (the loop's per-tick check, static obstacles built once) gives exactly ``clearance_at`` and
+    the collision verdict of ``clearance_at(..., observers=True) < 0``, at points all over the scene and near bodies."""
+    from legibot_jax.obstacles import CollisionCheck
+    from legibot_jax.stack.loop import clearance_at
+
+    scn = _scenario_with_everything()
+    check = CollisionCheck(scn)
+    rng = np.random.default_rng(5)
+    pts = np.concatenate([rng.uniform(-1.0, 8.0, (300, 2)), [[3.0, 2.1], [3.0, 2.0], [3.0, -0.9], [0.1, 3.3]],
+                          rng.normal([3.0, 2.5], 0.5, (100, 2))])  # around the observer's body
+    times = rng.uniform(0.0, 12.0, len(pts))
+    hits = 0
+    for q, t in zip(pts, times):
+        c, hit = check.check(q, t)
+        assert c == clearance_at(scn, q, t)  # the same number, not an approximation
+        assert hit == (clearance_at(scn, q, t, observers=True) < 0)
+        hits += hit
+    assert 0 < hits < len(pts)
+    assert any(clearance_at(scn, q, t) >= 0 and check.check(q, t)[1] for q, t in zip(pts, times))  # observer only
+    alone = CollisionCheck(dataclasses.replace(scn, observers=()))
+    assert alone.bodies is None and alone.check(np.array([3.0, 2.5]), 0.0)[1] is False
+
+
+def test_the_braking_rollout_stops_stepping_at_rest_with_the_same_positions():
+    """The numpy braking rollout skips the steps after every candidate is at rest; the positions are those of the
+    full rollout of the same step (integrate, then brake), bit for bit."""
+    from legibot_jax.control.safety import braking_steps, integrate, stopping_rollout
+
+    lim = RobotLimits(max_speed=0.5, max_accel=0.5)
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        cmds = rng.normal(0.0, 0.4, (12, 3)) * rng.uniform(0.0, 1.0, (12, 1))
+        cmds = clamp_commands(cmds, cmds, lim, 0.05)
+        xy, yaw = rng.uniform(-3.0, 3.0, 2), rng.uniform(-3.0, 3.0)
+        pos, th, cmd, want = np.broadcast_to(xy, (12, 2)), np.full(12, yaw), cmds, []
+        for _ in range(braking_steps(lim, 0.05) + 1):
+            pos, th = integrate(pos, th, cmd, 0.05)
+            cmd = clamp_commands(np.zeros_like(cmd), cmd, lim, 0.05)
+            want.append(pos)
+        got = stopping_rollout(xy, yaw, cmds, lim, 0.05)
+        assert got.shape == (12, len(want), 2) and np.array_equal(got, np.stack(want, axis=1))
+    slow = np.tile([0.3, 0.0, 0.2], (12, 1))
+    steps = 0
+    cmd = slow
+    while cmd.any():
+        cmd, steps = clamp_commands(np.zeros_like(cmd), cmd, lim, 0.05), steps + 1
+    assert steps < braking_steps(lim, 0.05)  # from 0.3 m/s the robot is at rest before the rollout's end
 
 
 def test_disc_clearance_is_the_same_in_numpy_and_jax_with_a_grid_and_masks():

@@ -78,7 +78,8 @@ class RunResult:
         replans: Per-replan records: t, latency, status, path, expected, target, costs.
         reached: Whether the robot arrived within ``arrive_distance`` of the final target.
         collisions: Control steps with the robot's disc overlapping (clearance < 0) an obstacle or a person
-            (seated observers included), counted from the ground truth by :func:`clearance_at`,
+            (seated observers included), counted from the ground truth as :func:`clearance_at` defines it
+            (computed once per tick by :class:`~legibot_jax.obstacles.CollisionCheck`),
             independently of the planner's cost and of the safety filter.
         min_clearance: Smallest clearance to obstacles and moving people over the run (observers aside), m.
         target_index: Final target goal index.
