@@ -175,6 +175,7 @@ def _interleaved(planners: dict, scene, weights, rounds: int = 30) -> dict:
 BEFORE = "before: previous core (while, 80 warm iterations, one warm lane)"
 V3 = "before: core v3 at 7bca162 (every circle slot computed)"
 CAP4 = "before: goal capacity 4 (PlannerConfig's default; the scenario's config now fits its 2 goals)"
+WARM24 = "lever: warm_iters=24, the default before 2026-12-21"
 
 
 def step_rows(name: str = "restaurant-s1-target0", n: int = 100, rounds: int = 15) -> list[dict]:
@@ -237,7 +238,8 @@ def goals_rows(quick: bool = False) -> list[dict]:
     for name in ("restaurant-s1-target0", "toy-two-goals"):
         scn = lj.load_scenario(name)
         cfg = scn.config
-        variants = {BEFORE: _Legacy(cfg), V3: _CoreV3(cfg), "after: default": lj.LegibilityPlanner(cfg)}
+        variants = {BEFORE: _Legacy(cfg), V3: _CoreV3(cfg.replace(warm_iters=24)),  # core v3 ran 24 warm iterations
+                    "after: default": lj.LegibilityPlanner(cfg)}
         if not quick and name.startswith("restaurant"):
             variants.update({
                 "lever: warm_start=lanes (every lane from its own previous result)": lj.LegibilityPlanner(cfg.replace(warm_start="lanes")),
@@ -246,6 +248,8 @@ def goals_rows(quick: bool = False) -> list[dict]:
                 "lever: default but loop=scan": lj.LegibilityPlanner(cfg.replace(loop="scan")),
                 "reference: optimizer=newton": lj.LegibilityPlanner(cfg.replace(optimizer="newton")),
             })
+        if not quick:
+            variants[WARM24] = lj.LegibilityPlanner(cfg.replace(warm_iters=24))
         scene = scn.build_scene(cfg)
         scenes = {k: scene for k in variants}
         if not quick:  # the scenario's goal capacity (its own count) against the PlannerConfig default of 4

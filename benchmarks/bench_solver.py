@@ -29,7 +29,7 @@ from legibot_jax.types import make_weights
 
 def configs(newton: bool = False, newton_iters: int = 20) -> dict:
     """name → PlannerConfig of the solvers compared (the first is the reference)."""
-    base = FUZZ_CONFIG.replace(optimizer="adam", task_iters=80, legible_iters=80, warm_iters=24)
+    base = FUZZ_CONFIG.replace(optimizer="adam", task_iters=80, legible_iters=80, warm_iters=20)
     out = {"old": base.replace(loop="while", warm_iters=80), "new": base}
     if newton:
         out["newton"] = FUZZ_CONFIG.replace(optimizer="newton", task_iters=newton_iters, legible_iters=newton_iters)

@@ -197,10 +197,11 @@ def make_weights(**overrides: float) -> Weights:
 
 
 #: Iteration counts (task_iters, legible_iters, warm_iters) of each optimiser when the config leaves them None.
-#: Adam's warm replans start every lane (and every expected path) from its own previous solution, so 24
-#: iterations track the moving optimum where a cold plan needs 80 (README, Benchmarks: planner core v3).
+#: Adam's warm replans start every lane (and every expected path) from its own previous solution, so 20
+#: iterations track the moving optimum where a cold plan needs 80 (README, Benchmarks: planner core v3; 20 rather
+#: than 24 since 2026-12-21: more legible on the unseen random restaurants, README "Twenty warm iterations").
 #: Newton needs ~15–20 iterations where Adam needs ~80, each ~5 gradients' worth.
-DEFAULT_ITERS = {"adam": (80, 80, 24), "lbfgs": (80, 80, 80), "newton": (20, 20, 12)}
+DEFAULT_ITERS = {"adam": (80, 80, 20), "lbfgs": (80, 80, 80), "newton": (20, 20, 12)}
 
 #: Values of ``PlannerConfig.sim_form``: the C_Sim the planner optimises (README, Parameters).
 SIM_FORMS = ("default", "paper", "belief")

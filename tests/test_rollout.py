@@ -54,7 +54,12 @@ ROWS_TOL = 0.05
 #: and arrives at tick 693 or 1006 instead of 689 (planner b0ba29a; 11–14 cm with the previous loop). What is
 #: reproducible there, and tested: the same arrival and L_hard, L_soft within 0.03 (0.724 against 0.738 measured),
 #: the first two plans; its path, lag and ticks get these bounds (measured 39 cm, 63 cm, 645 against 689 rows).
-CHAOTIC = {"toy-two-goals": {"path": 1.0, "time": 2.0, "rows": 0.5, "L_soft": 0.03}}
+#: restaurant-s1-target0 with 20 warm iterations (the default since 2026-12-21) passes a chaotic stretch three
+#: quarters of the way: the rollout started ±1 µm away leaves its own run by 15.6 / 19.8 cm on the path (408 / 429
+#: against 448 rows) and `simulate` by 6.4 / 6.5 cm (409 / 411 against 441 rows); the two loops measured 17.8–22.4
+#: cm apart on the path there (33 cm at the same time, 448 against 441 rows). Its path gets 0.35 m and its ticks 10 %.
+CHAOTIC = {"toy-two-goals": {"path": 1.0, "time": 2.0, "rows": 0.5, "L_soft": 0.03},
+           "restaurant-s1-target0": {"path": 0.35, "rows": 0.10}}
 NAMES = ALL if os.environ.get("LEGIBOT_ROLLOUT_SCENARIOS") == "all" else CI_SET
 
 
