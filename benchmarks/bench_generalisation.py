@@ -12,11 +12,11 @@ non-target diners, each gated by its own view, of the Eq. 11-weighted probabilit
     python benchmarks/bench_generalisation.py --n 50 --seed 1000          # the report range
     python benchmarks/bench_generalisation.py --n 50 --seed 0 --sim-form belief --reuse out.json
 
-``--sim-form``, ``--observers``, ``--scale``, ``--enough``, ``--unseen-h`` and ``--warm-iters`` set the planner's
-``sim_form``, ``observers``, ``belief_scale``, ``belief_cap``, ``unseen_h`` and ``warm_iters`` on every scene
-(``PlannerConfig``, as a scenario's ``[planner]`` table would); ``--reuse`` takes the baseline runs and ceilings
-(which do not depend on the legibility objective; ``--warm-iters`` changes the baseline too) from an earlier
-``--out`` file.
+``--sim-form``, ``--observers``, ``--scale``, ``--enough``, ``--unseen-h``, ``--warm-iters`` and ``--warm-lr`` set the
+planner's ``sim_form``, ``observers``, ``belief_scale``, ``belief_cap``, ``unseen_h``, ``warm_iters`` and
+``warm_learning_rate`` on every scene (``PlannerConfig``, as a scenario's ``[planner]`` table would); ``--reuse``
+takes the baseline runs and ceilings (which do not depend on the legibility objective; ``--warm-iters`` and
+``--warm-lr`` change the baseline too) from an earlier ``--out`` file.
 Prints the per-scene table and a summary against the issue's goals; ``--out`` writes everything as JSON.
 """
 
@@ -317,6 +317,8 @@ def main(argv=None) -> int:
     ap.add_argument("--unseen-h", default=None, help="planner.unseen_h: path or start (default: the scenes')")
     ap.add_argument("--warm-iters", type=int, default=None,
                     help="planner.warm_iters: iterations of a warm replan (default: the scenes')")
+    ap.add_argument("--warm-lr", type=float, default=None,
+                    help="planner.warm_learning_rate: Adam's initial step of a warm replan, m (default: the scenes')")
     ap.add_argument("--set", action="append", default=[], metavar="WEIGHT=VALUE", help="override a weight")
     ap.add_argument("--reuse", help="take baseline runs and ceilings from this earlier --out JSON")
     ap.add_argument("--out", help="write all records and summaries as JSON")
@@ -352,7 +354,8 @@ def main(argv=None) -> int:
         over[k] = float(v)
     form_kw = {k: v for k, v in (("sim_form", args.sim_form), ("observers", args.observers),
                                  ("belief_scale", args.scale), ("belief_cap", args.enough),
-                                 ("unseen_h", args.unseen_h), ("warm_iters", args.warm_iters)) if v is not None}
+                                 ("unseen_h", args.unseen_h), ("warm_iters", args.warm_iters),
+                                 ("warm_learning_rate", args.warm_lr)) if v is not None}
     from legibot_jax.scenario import restaurant_scenarios  # the paper's four (imported here, like the others)
 
     keys = [] if args.no_paper else list(restaurant_scenarios())
