@@ -190,16 +190,32 @@ def _load_executable(path: Path):
         return None
 
 
-def _save_executable(compiled, path: Path) -> None:
-    """Store ``compiled`` at ``path`` (atomically); a backend that cannot serialise it leaves no file."""
+def _save_executable(compiled, path: Path, leaves) -> None:
+    """Store ``compiled`` at ``path`` (atomically), once a copy loaded back from the bytes has run on ``leaves`` and
+    returned exactly ``compiled``'s outputs; a backend that cannot serialise it, or bytes that do not run, leave no
+    file.
+
+    The check is not paranoia: on XLA:CPU an executable that ``compile()`` fetched from the persistent compilation
+    cache serialises to bytes that load but fail on their first call (``NOT_FOUND: Function … not found``), and
+    every later process then failed its first plan. Such a program is compiled (a cache hit, ≈ 2.7 s for the
+    restaurant planner) by every process instead of loaded (≈ 0.5 s), until a fresh compile stores a file that runs.
+    """
+    import numpy as np
     from jax.experimental import serialize_executable
 
     try:
-        data = pickle.dumps(serialize_executable.serialize(compiled))
-    except Exception:
+        blob = serialize_executable.serialize(compiled)
+        want = jax.device_get(compiled(*leaves))
+        got = jax.device_get(serialize_executable.deserialize_and_load(*blob)(*leaves))
+        same = all(np.array_equal(a, b) for a, b in zip(jax.tree_util.tree_leaves(want),
+                                                        jax.tree_util.tree_leaves(got)))
+    except Exception:  # cannot serialise, or the copy does not run: no file (the next process compiles)
+        same = False
+    if not same:
+        path.unlink(missing_ok=True)  # nor a stale or corrupt one left from before
         return
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
+    tmp.write_bytes(pickle.dumps(blob))
     os.replace(tmp, path)
 
 
@@ -244,7 +260,7 @@ def plan_step(args: tuple, config: PlannerConfig) -> Plan:
             # (≈ 10 s inside the control loop, whose first plans were then all late).
             one = jax.sharding.SingleDeviceSharding(jax.devices()[0])
             fn = jax.jit(exported.call, in_shardings=one).lower(*leaves).compile()
-            _save_executable(fn, xpath)
+            _save_executable(fn, xpath, leaves)
         else:
             names = got[1]
         entry = _LOADED[k] = (fn, _plan_tree(names))

@@ -117,6 +117,36 @@ def test_a_second_process_loads_the_executable_and_compiles_nothing(aot_dir, tmp
     np.testing.assert_array_equal(np.load(tmp_path / "path.npy"), np.asarray(here.path))
 
 
+def test_an_executable_fetched_from_the_compilation_cache_never_breaks_a_later_process(aot_dir, tmp_path):
+    """A program whose executable file is missing while JAX's persistent cache (the test run's, conftest) holds it:
+    ``compile()`` is then a cache hit, and on XLA:CPU such an executable serialised to bytes that loaded but failed
+    on their first call, so every later process crashed its first plan (``NOT_FOUND: Function … not found``).
+    Only bytes that ran and gave the same plan are stored; a fresh process then plans, whether the file is there
+    (no compile) or not (compiled again)."""
+    import os
+    import subprocess
+    import sys
+
+    where = tmp_path / "aot"
+    aot.enable(where)
+    try:
+        scn, cfg = _small()
+        scene = scn.build_scene(cfg)
+        first = jax.block_until_ready(lj.LegibilityPlanner(cfg).plan(scene, scn.weights))
+        for f in where.glob("plan_step-*.xla"):
+            f.unlink()
+        aot.enable(where)  # a new process's state: nothing loaded, the program file there, no executable file
+        again = jax.block_until_ready(lj.LegibilityPlanner(cfg).plan(scene, scn.weights))  # a persistent-cache hit
+        np.testing.assert_array_equal(np.asarray(again.path), np.asarray(first.path))
+    finally:
+        aot.enable(aot_dir)  # back to the module's folder
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "LEGIBOT_JAX_CACHE": "off"}
+    out = subprocess.run([sys.executable, "-c", LOAD_SCRIPT, str(where), str(tmp_path / "path.npy")],
+                         capture_output=True, text=True, env=env, timeout=180)
+    assert out.returncode == 0, out.stderr
+    np.testing.assert_array_equal(np.load(tmp_path / "path.npy"), np.asarray(first.path))
+
+
 def test_counts_and_weights_change_without_a_new_program(aot_dir):
     scn, cfg = _small()
     planner = lj.LegibilityPlanner(cfg)
@@ -151,7 +181,9 @@ def test_another_config_is_another_program_and_a_corrupt_file_is_exported_again(
     plan = jax.block_until_ready(lj.LegibilityPlanner(cfg).plan(scene, scn.weights))
     assert np.all(np.isfinite(np.asarray(plan.path)))
     assert any(f.read_bytes() != b"not a program" for f in files)  # exported again,
-    assert any(f.read_bytes() != b"not a program" for f in executables)  # and compiled again
+    # and compiled again: stored when the executable's bytes run (a fresh compile), else removed (a persistent-cache
+    # hit, whose bytes do not run on XLA:CPU; see the next test); cfg's is not left corrupt
+    assert any(not f.exists() or f.read_bytes() != b"not a program" for f in executables)
 
 
 def test_the_default_follows_the_compilation_cache(tmp_path, monkeypatch):
