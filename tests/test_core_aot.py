@@ -182,7 +182,8 @@ def test_another_config_is_another_program_and_a_corrupt_file_is_exported_again(
     assert np.all(np.isfinite(np.asarray(plan.path)))
     assert any(f.read_bytes() != b"not a program" for f in files)  # exported again,
     # and compiled again: stored when the executable's bytes run (a fresh compile), else removed (a persistent-cache
-    # hit, whose bytes do not run on XLA:CPU; see the next test); cfg's is not left corrupt
+    # hit, whose bytes do not run on XLA:CPU: test_an_executable_fetched_from_the_compilation_cache_...); cfg's is not
+    # left corrupt
     assert any(not f.exists() or f.read_bytes() != b"not a program" for f in executables)
 
 
