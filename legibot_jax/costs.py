@@ -363,7 +363,8 @@ register_weight("preferred_speed", 0.45, low=0.0, high=0.55, unit="m/s",  # 0.55
 register_weight("clearance", 0.15, low=0.0, high=2.0, unit="m",
                 doc="desired gap between the robot's disc and any obstacle")
 register_weight("sim_early", 1.0, low=0.0, high=1.0,
-                doc="0: every step of C_Sim counts the same; 1: weight falls linearly over the horizon")
+                doc="0: every step of C_Sim counts the same; 1: weight falls linearly over the horizon "
+                    "(the default form; the belief form counts every step the same)")
 register_weight("sim_confident", 0.25, low=0.0, high=10.0, unit="m",
                 doc="C_Sim's contrast with goal G fades out once the observer's log-odds of G* over G exceed "
                     "this (in metres of progress since the delivery began); a large value disables the gate")

@@ -161,17 +161,23 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
 
     .. math::
 
-        C = s\,\kappa \sum_t g_t w_t \Big[v^*(q_t)\,[c - P(G^*\mid q_t)]_+ + \big(1 - v^*(q_t)\big)[c - P_0]_+
+        C = s\,\kappa \sum_t g_t \Big[v^*(q_t)\,[c - P(G^*\mid q_t)]_+ + \big(1 - v^*(q_t)\big)[c - P_0]_+
             + \frac{1}{|O'|}\sum_{o \in O'} v_o(q_t)\, r_o(q_t)\Big]
 
     with :math:`P(G\mid q)` of :func:`goal_belief`, :math:`P_0 = 1/N` the uniform prior, :math:`v^*` the target
-    observer's visibility, :math:`g_t` the travel gate, :math:`w_t` the early weights, s the walker gate,
+    observer's visibility, :math:`g_t` the travel gate, s the walker gate,
     κ = ``config.belief_scale`` and c = ``config.belief_cap`` (c = 1: no cap; the hinge is a softplus of
     temperature 0.02 while optimising). A step out of view costs what the observer believed before seeing
     anything; in view it costs the belief there, so entering the view toward an unintended table costs
     more than staying out of it. It depends only on positions; no h is needed (the belief saturates by
     itself). Once the observer gives G* the probability c the step costs nothing more, so the robot stops
     paying path length for legibility it no longer needs.
+
+    Every step counts the same: the form ignores ``weights.sim_early``. Its steps are shortfalls, so
+    weighting the early ones more (:func:`~legibot_jax.cost_primitives.early_weights`) makes a plan that
+    waits one step and defers its shortfall to a lighter step cheaper than one that moves; in receding
+    horizon the deferred step is never taken, and the robot stood still in front of a table for 60 s
+    (random-s1000-017, README "Generalisation").
 
     With ``config.observers == "all"``, O' holds the other real observers, each at its table
     :math:`G_o` (:func:`diner_goals`), and :math:`r_o` is its misreading of "is it coming to me":
@@ -205,5 +211,5 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
         others = other_observers(scene)
         v_all = all_visibility(q, scene, config.vis_sharpness, exact)  # (O, T)
         step = step + jnp.sum(jnp.where(others[:, None], v_all * wrong, 0.0), axis=0) / jnp.maximum(jnp.sum(others), 1)
-    gate = cp.travel_gate(q, scene, exact) * cp.early_weights(q.shape[0], weights.sim_early)
+    gate = cp.travel_gate(q, scene, exact)
     return config.belief_scale * cp.walker_gate(scene, ctx.expected[scene.target], config) * jnp.sum(gate * step)

@@ -242,6 +242,26 @@ def test_sim_cost_dispatches_on_the_config_and_every_form_has_finite_gradients()
         float(costs.sim_cost(path, scene, w, _ctx(scene, cfg_b), cfg_b)))
 
 
+def test_the_belief_form_moves_where_early_weights_made_it_wait():
+    """random-s1000-017, where the belief form stood still in front of an empty table for 60 s: weighting its
+    early steps more made the plan wait one step (first step 0) to defer its shortfall, and the receding horizon
+    never took that step. The form now counts every step the same, so ``sim_early`` no longer changes it."""
+    scn = random_restaurant(1000, 17)
+    scn = dataclasses.replace(scn, planner={**scn.planner, "sim_form": "belief"})
+    cfg = scn.config
+    scene = scn.build_scene(cfg, t=20.0, robot_xy=np.array([4.4037, 4.2741]), robot_yaw=1.0059,
+                            robot_vel=np.zeros(2))
+    w = scn.weights
+    ctx = costs.CostContext(scene.goals[scene.target], jnp.zeros((cfg.max_goals, cfg.horizon + 1, 2)))
+    path = jnp.linspace(scene.robot_xy, scene.goals[scene.target], cfg.horizon + 1)
+    for early in (0.0, 1.0):
+        assert float(belief_sim(path, scene, w._replace(sim_early=jnp.float32(early)), ctx, cfg)) == pytest.approx(
+            float(belief_sim(path, scene, w._replace(sim_early=jnp.float32(0.5)), ctx, cfg)))
+    plan = jax.device_get(lj.LegibilityPlanner(cfg).plan(scene, w))
+    assert int(plan.status) != lj.Status.NONFINITE_FALLBACK
+    assert float(np.linalg.norm(plan.path[1] - plan.path[0])) > 0.03  # it moves now (it was 0.000 m)
+
+
 def _toml_with(tmp_path, **planner):
     text = scenario_toml(random_restaurant_spec(2000, 1))
     extra = "".join(f'{k} = {v!r}\n'.replace("'", '"') for k, v in planner.items())
