@@ -270,7 +270,9 @@ def forms_table(files: list[str], group: str) -> str:
         s = summarise(recs)
         kw = d["meta"].get("form_kw", {})
         name = f"{kw.get('sim_form', d['meta'].get('sim_form', 'default'))}, {kw.get('observers', 'target')}"
-        extra = [f"{k.replace('belief_', '')} = {v:g}" for k, v in kw.items() if k.startswith("belief_")]
+        shown = lambda v: f"{v:g}" if isinstance(v, (int, float)) else str(v)  # noqa: E731
+        extra = [f"{k.replace('belief_', '')} = {shown(v)}" for k, v in kw.items() if k not in ("sim_form", "observers")]
+        extra += [f"{k} = {shown(v)}" for k, v in d["meta"].get("weights_override", {}).items()]
         name += "".join(f", {e}" for e in extra)
         delta = []
         for m in MODELS:
@@ -327,6 +329,14 @@ def main(argv=None) -> int:
     ap.add_argument("--forms", nargs="+", metavar="OUT.json",
                     help="print one row per earlier --out file (forms side by side, random and paper groups; runs nothing)")
     args = ap.parse_args(argv)
+    for f in (args.forms or []) + [f for f in (args.from_json, args.compare, args.reuse) if f]:
+        try:
+            data = json.loads(Path(f).read_text())
+            if not {"meta", "records"} <= set(data):
+                raise ValueError("no 'meta' and 'records'")
+        except (OSError, ValueError) as e:
+            print(f"bench_generalisation: {f}: expected an --out JSON file of this benchmark ({e})", file=sys.stderr)
+            return 2
     if args.forms:
         groups = [g for g in ("random", "paper") if any(r["group"] == g for r in
                                                         json.loads(Path(args.forms[0]).read_text())["records"])]
