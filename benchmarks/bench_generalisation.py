@@ -14,7 +14,8 @@ non-target diners, each gated by its own view, of the Eq. 11-weighted probabilit
 
 ``--sim-form``, ``--observers``, ``--scale``, ``--enough``, ``--unseen-h``, ``--warm-iters`` and ``--warm-lr`` set the
 planner's ``sim_form``, ``observers``, ``belief_scale``, ``belief_cap``, ``unseen_h``, ``warm_iters`` and
-``warm_learning_rate`` on every scene (``PlannerConfig``, as a scenario's ``[planner]`` table would); ``--reuse``
+``warm_learning_rate`` on every scene (``PlannerConfig``, as a scenario's ``[planner]`` table would), and
+``--planner FIELD=VALUE`` any other field; ``--reuse``
 takes the baseline runs and ceilings (which do not depend on the legibility objective; ``--warm-iters`` and
 ``--warm-lr`` change the baseline too) from an earlier ``--out`` file.
 Prints the per-scene table and a summary against the issue's goals; ``--out`` writes everything as JSON.
@@ -322,6 +323,8 @@ def main(argv=None) -> int:
     ap.add_argument("--warm-lr", type=float, default=None,
                     help="planner.warm_learning_rate: Adam's initial step of a warm replan, m (default: the scenes')")
     ap.add_argument("--set", action="append", default=[], metavar="WEIGHT=VALUE", help="override a weight")
+    ap.add_argument("--planner", action="append", default=[], metavar="FIELD=VALUE",
+                    help="set any PlannerConfig field on every scene (a number or a word; the baseline uses it too)")
     ap.add_argument("--reuse", help="take baseline runs and ceilings from this earlier --out JSON")
     ap.add_argument("--out", help="write all records and summaries as JSON")
     ap.add_argument("--from-json", help="print the tables of an earlier --out file (runs nothing)")
@@ -366,6 +369,14 @@ def main(argv=None) -> int:
                                  ("belief_scale", args.scale), ("belief_cap", args.enough),
                                  ("unseen_h", args.unseen_h), ("warm_iters", args.warm_iters),
                                  ("warm_learning_rate", args.warm_lr)) if v is not None}
+    for kv in args.planner:
+        k, _, v = kv.partition("=")
+        for kind in (int, float, str):
+            try:
+                form_kw[k] = kind(v)
+                break
+            except ValueError:
+                continue
     from legibot_jax.scenario import restaurant_scenarios  # the paper's four (imported here, like the others)
 
     keys = [] if args.no_paper else list(restaurant_scenarios())
