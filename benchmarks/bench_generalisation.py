@@ -29,6 +29,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -253,10 +254,22 @@ def print_report(records: list[dict], meta: dict) -> dict:
     return summaries
 
 
+@lru_cache(maxsize=None)
+def _read_out(path: str) -> dict:
+    """An earlier ``--out`` file, read once per process; ValueError if it is not one of this benchmark's."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as e:
+        raise ValueError(str(e)) from None
+    if not isinstance(data, dict) or not {"meta", "records"} <= set(data):
+        raise ValueError("no 'meta' and 'records'")
+    return data
+
+
 def forms_table(files: list[str], group: str) -> str:
     """One row per ``--out`` file (a C_Sim form / observers setting), the goal figures of ``group`` under
     both observer models, and each file's L_soft against the first file's, scene by scene."""
-    datas = [json.loads(Path(f).read_text()) for f in files]
+    datas = [_read_out(f) for f in files]
     head = ["sim_form, observers", "mean efficiency d / g [n]", "within +15 %: d / g", "L_hard where ceiling 1, d / g",
             "legible < baseline − 0.02, d / g", "L_soft d / g", "others' P(G*) d / g", "overhead mean / max [> 1.15]",
             "collision runs / arrival", "ΔL_soft vs first d / g (better / worse by 0.01)"]
@@ -334,26 +347,24 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     for f in (args.forms or []) + [f for f in (args.from_json, args.compare, args.reuse) if f]:
         try:
-            data = json.loads(Path(f).read_text())
-            if not {"meta", "records"} <= set(data):
-                raise ValueError("no 'meta' and 'records'")
-        except (OSError, ValueError) as e:
+            _read_out(f)
+        except ValueError as e:
             print(f"bench_generalisation: {f}: expected an --out JSON file of this benchmark ({e})", file=sys.stderr)
             return 2
     if args.forms:
         groups = [g for g in ("random", "paper") if any(r["group"] == g for r in
-                                                        json.loads(Path(args.forms[0]).read_text())["records"])]
+                                                        _read_out(args.forms[0])["records"])]
         for g in groups:
             print(f"# {g} scenes")
             print(forms_table(args.forms, g))
             print()
         return 0
     if args.from_json:
-        data = json.loads(Path(args.from_json).read_text())
+        data = _read_out(args.from_json)
         records = data["records"]
         print_report(records, data["meta"])
         if args.compare:
-            other = {r["scene"]: r for r in json.loads(Path(args.compare).read_text())["records"]}
+            other = {r["scene"]: r for r in _read_out(args.compare)["records"]}
             for m in MODELS:
                 d = [r["legible"]["L"][m]["soft"] - other[r["scene"]]["legible"]["L"][m]["soft"]
                      for r in records if r["scene"] in other]
@@ -383,7 +394,7 @@ def main(argv=None) -> int:
     keys += [(args.seed, i) for i in range(args.start, args.start + args.n)]
     reuse = {}
     if args.reuse:
-        for r in json.loads(Path(args.reuse).read_text())["records"]:
+        for r in _read_out(args.reuse)["records"]:
             reuse[r["scene"]] = r
     names = [k if isinstance(k, str) else f"random-s{k[0]}-{k[1]:03d}" for k in keys]
     jobs = [(k, reuse.get(nm), args.samples) for k, nm in zip(keys, names)]

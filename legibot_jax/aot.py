@@ -39,6 +39,7 @@ import types
 from pathlib import Path
 
 import jax
+import numpy as np
 
 from legibot_jax import registry
 from legibot_jax.optimize import plan_step as traced_step
@@ -200,7 +201,6 @@ def _save_executable(compiled, path: Path, leaves) -> None:
     every later process then failed its first plan. Such a program is compiled (a cache hit, ≈ 2.7 s for the
     restaurant planner) by every process instead of loaded (≈ 0.5 s), until a fresh compile stores a file that runs.
     """
-    import numpy as np
     from jax.experimental import serialize_executable
 
     try:
