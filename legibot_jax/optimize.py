@@ -16,6 +16,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from legibot_jax import costs, registry
@@ -383,6 +384,106 @@ def _minimise_lanes(f, x0: jax.Array, aux, config: PlannerConfig, iters, learnin
     return jax.vmap(one, in_axes=(0, None if aux is None else 0))(x0, aux)
 
 
+def solve_lanes(f, x0: jax.Array, aux, params, config: PlannerConfig, iters, learning_rate=None):
+    r"""Minimise ``f(x, a_b, p)`` over every lane b; the result's derivatives are those of the minimiser.
+
+    The solve itself is :func:`_minimise_lanes`. With ``config.derivative == "implicit"`` (default) its
+    tangents come from the optimality condition :math:`\nabla_x f(x^*, a, p) = 0` instead of from the
+    iterations (implicit function theorem; per lane, the dense Hessian from 2n products of one linearisation
+    of ∇ₓf, and a symmetric eigendecomposition):
+
+    .. math:: \dot x^* = -|H|^{-1}\, \partial_{(a,p)} \nabla_x f(x^*, a, p)\,[\dot a, \dot p],\qquad
+              H = \nabla^2_x f(x^*, a, p) = V \Lambda V^\top,\
+              |H|^{-1} = V \operatorname{diag}\big(1 / \max(|\lambda_i|, 10^{-3} \max_j |\lambda_j|)\big) V^\top
+
+    and :math:`\dot f = \langle \nabla_x f, \dot x^* \rangle + \partial_{(a,p)} f\,[\dot a, \dot p]`. A
+    warm start has no tangent: at a minimum the start does not matter. C_LA is not convex, so H is taken
+    in absolute value (as the saddle-free Newton step, :func:`_newton_direction`), with its small
+    eigenvalues floored: a flat direction gets a bounded tangent, not an infinite one. The iterations are
+    never differentiated, so forward mode (``jax.jvp``) and reverse mode (``jax.grad``, through the
+    linear tangent rule) both work with every optimiser and loop, and a tangent does not grow with the
+    iteration count as one taken through Adam's normalised steps does (on the closed loop of
+    :func:`legibot_jax.rollout.objective` those reached 10¹³–10³⁰, or NaN). ``"unrolled"``
+    differentiates the iterations themselves (forward mode; reverse mode with ``loop = "scan"``).
+
+    Args:
+        f: ``f(x, a, p) -> ()`` with x ``(n, 2)``, a one lane of ``aux`` and p ``params``; it must not
+            close over traced values (pass them in ``params``).
+        x0: ``(B, n, 2)`` starts (no tangent).
+        aux: Pytree with leading axis B, or None.
+        params: Pytree shared by every lane (the scene, the weights, the expected paths).
+        config: Static config.
+        iters: Iterations (may be traced). learning_rate: as :func:`_minimise_lanes` (no tangent).
+
+    Returns:
+        ``(x (B, n, 2), iterations (B,), status (B,), f(x) (B,))`` as :func:`_minimise_lanes`.
+    """
+    if config.derivative == "unrolled":
+        return _minimise_lanes(lambda x, a: f(x, a, params), x0, aux, config, iters, learning_rate)
+    lr = jnp.asarray(config.learning_rate if learning_rate is None else learning_rate, jnp.float32)
+    return _implicit_solve(f, config, x0, aux, params, jnp.asarray(iters, jnp.int32), lr)
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0, 1))
+def _implicit_solve(f, config, x0, aux, params, iters, lr):
+    return _minimise_lanes(lambda x, a: f(x, a, params), jax.lax.stop_gradient(x0), aux, config, iters, lr)
+
+
+#: Floor of |λ| in :func:`solve_lanes`'s implicit tangent, relative to the largest |λ|.
+IMPLICIT_EIG_FLOOR = 1e-3
+
+
+def _implicit_solve_jvp(f, config, primals, tangents):
+    x0, aux, params, iters, lr = primals
+    _, daux, dparams, _, _ = tangents
+    out = _implicit_solve(f, config, x0, aux, params, iters, lr)
+    x, its, status, fx = out
+    ok = status != Status.NONFINITE_FALLBACK
+    # Only the inputs with a tangent are linearised: the rest (symbolic zeros: the map grid, the masks, the
+    # scene's static parts) stay constants, and no zero tangent is built for them.
+    is_zero = lambda t: isinstance(t, jax.custom_derivatives.SymbolicZero)  # noqa: E731
+    a_leaves, a_tree = jax.tree_util.tree_flatten(aux)
+    p_leaves, p_tree = jax.tree_util.tree_flatten(params)
+    da = jax.tree_util.tree_leaves(daux, is_leaf=is_zero)
+    dp = jax.tree_util.tree_leaves(dparams, is_leaf=is_zero)
+    live = lambda leaves, ts: [k for k, (v, t) in enumerate(zip(leaves, ts))  # noqa: E731
+                               if not is_zero(t) and jnp.issubdtype(jnp.asarray(v).dtype, jnp.inexact)]
+    ia, ip = live(a_leaves, da), live(p_leaves, dp)
+
+    def lane(xb, a_b, ta_b, okb):
+        n = xb.shape[0]
+
+        def vg(y, a_live, p_live):
+            al, pl = list(a_b), list(p_leaves)
+            for k, v in zip(ia, a_live):
+                al[k] = v
+            for k, v in zip(ip, p_live):
+                pl[k] = v
+            return jax.value_and_grad(f)(y, jax.tree_util.tree_unflatten(a_tree, al),
+                                         jax.tree_util.tree_unflatten(p_tree, pl))
+
+        (_, g), lin = jax.linearize(vg, xb, [a_b[k] for k in ia], [p_leaves[k] for k in ip])
+        tp = [dp[k] for k in ip]
+        zero_a = [jnp.zeros_like(t) for t in ta_b]
+        zero_p = [jnp.zeros_like(t) for t in tp]
+        eye = jnp.eye(2 * n, dtype=xb.dtype).reshape(2 * n, n, 2)
+        h = jax.vmap(lambda e: lin(e, zero_a, zero_p)[1])(eye).reshape(2 * n, 2 * n)  # Hessian columns
+        df_p, rhs = lin(jnp.zeros_like(xb), ta_b, tp)
+        lam, v = jnp.linalg.eigh(0.5 * (h + h.T))
+        a = jnp.abs(lam)
+        a = jnp.maximum(a, IMPLICIT_EIG_FLOOR * jnp.max(a) + 1e-12)
+        solvable = okb & jnp.all(jnp.isfinite(v)) & jnp.all(jnp.isfinite(a))  # primal only: the rule stays linear
+        dx = jnp.where(solvable, -(v @ ((v.T @ rhs.reshape(-1)) / a)).reshape(n, 2), 0.0)
+        return dx, df_p + jnp.sum(g * dx)
+
+    dx, dfx = jax.vmap(lane)(x, a_leaves, [da[k] for k in ia], ok)
+    no_tangent = lambda a: np.zeros(a.shape, jax.dtypes.float0)  # noqa: E731 (integer outputs)
+    return out, (dx, no_tangent(its), no_tangent(status), jnp.where(ok, dfx, 0.0))
+
+
+_implicit_solve.defjvp(_implicit_solve_jvp, symbolic_zeros=True)
+
+
 def _with_robot(scene: Scene, x: jax.Array) -> jax.Array:
     return jnp.concatenate([scene.robot_xy[None], x], axis=0)
 
@@ -405,13 +506,13 @@ def predict_expected_paths(scene: Scene, weights: Weights, config: PlannerConfig
     """
     if init is None:
         init = straight_paths(scene, weights, config)
-    empty = jnp.zeros((0, config.horizon + 1, 2), jnp.float32)
+    def f(x, goal, p):
+        sc, w = p
+        empty = jnp.zeros((0, config.horizon + 1, 2), jnp.float32)
+        return costs.task_cost(_with_robot(sc, x), sc, w, costs.CostContext(goal, empty), config)
 
-    def f(x, goal):
-        return costs.task_cost(_with_robot(scene, x), scene, weights, costs.CostContext(goal, empty), config)
-
-    x, _, st, _ = _minimise_lanes(f, init[:, 1:], scene.goals, config,
-                                  config.task_iters if iters is None else iters, learning_rate)
+    x, _, st, _ = solve_lanes(f, init[:, 1:], scene.goals, (scene, weights), config,
+                              config.task_iters if iters is None else iters, learning_rate)
     return jax.vmap(lambda xi: _with_robot(scene, xi))(x), st
 
 
@@ -508,11 +609,12 @@ def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config
         warm_lane = jnp.int32(n_lanes) if warm_lane is None else warm_lane
     ctx = costs.CostContext(scene.goals[scene.target], expected)
 
-    def f_of(x, _):
-        return costs.legible_cost(_with_robot(scene, x), scene, weights, ctx, config)
+    def f_of(x, _, p):
+        sc, w, c = p
+        return costs.legible_cost(_with_robot(sc, x), sc, w, c, config)
 
-    xs, its, sts, scores = _minimise_lanes(f_of, starts[:, 1:], None, config,
-                                           config.legible_iters if iters is None else iters, learning_rate)
+    xs, its, sts, scores = solve_lanes(f_of, starts[:, 1:], None, (scene, weights, ctx), config,
+                                       config.legible_iters if iters is None else iters, learning_rate)
     paths = jax.vmap(lambda xi: _with_robot(scene, xi))(xs)
     clears = jax.vmap(lambda p: costs.min_clearance(p, scene, config))(paths)
     finite = jnp.isfinite(scores) & (sts != Status.NONFINITE_FALLBACK)

@@ -26,9 +26,12 @@ ground-truth perception and no wall-clock deadline:
 
 The loop over replan periods is a ``lax.while_loop`` bounded by ``steps`` control ticks that stops as
 soon as every rollout of a batch has ended (a ``lax.scan`` would keep planning for frozen runs); each
-period plans once and then runs its control ticks unrolled. The planner's own optimiser is a
-``while_loop`` too, so derivatives through a rollout are forward-mode (``jax.jvp`` / ``jax.jacfwd``):
-two tangents for (λ_sim, λ_fov) cost about as much as two more rollouts, and need no checkpointing.
+period plans once and then runs its control ticks unrolled. Derivatives through a rollout are
+forward-mode (``jax.jvp`` / ``jax.jacfwd``), as the loop over periods is a ``while_loop``: two tangents for
+(λ_sim, λ_fov) cost about as much as two more rollouts, and need no checkpointing. Each plan's tangent is
+implicit (``PlannerConfig.derivative = "implicit"``, :func:`~legibot_jax.optimize.solve_lanes`): the
+derivative of the minimiser, from its optimality condition, not of the optimiser's iterations; through
+Adam's iterations the tangents of a closed-loop run grew to 10¹³–10³⁰ or NaN.
 
 Example:
     >>> from legibot_jax.rollout import RolloutConfig, rollout, rollout_scene
@@ -544,6 +547,31 @@ def _vel_world(yaw, cmd):
     return jnp.stack([c * cmd[0] - s * cmd[1], s * cmd[0] + c * cmd[1]])
 
 
+def _tied(carry, weights: Weights, scene) -> "_Carry":
+    r"""``carry``, every leaf made to depend on the weights and the scene, with its value unchanged.
+
+    A float leaf is multiplied by exactly 1 (:math:`1 + 0 \cdot \tanh(\sum w)`), an integer one gets
+    0 × the target index, a boolean one is and-ed with a true test of it. The values (signed zeros and
+    infinities included) are the same bits, but under ``jax.jvp`` and ``vmap`` every carry of the rollout's
+    ``while_loop`` then starts with a tangent and a batch axis. Without that, the loop's differentiation and
+    batching rules trace the whole period again (and the planner's loops inside it) until they find which
+    carries the weights and the scene reach; with it they trace it once (the trace of the forward-mode
+    objective of ``benchmarks/bench_gradients.py`` through the iterations went from 41 s to 26 s).
+    """
+    f32 = jnp.float32
+    one = 1.0 + 0.0 * jnp.tanh(sum(jnp.sum(jnp.asarray(x, f32)) for x in weights) + jnp.sum(scene.robot_xy))
+    zero = 0 * jnp.asarray(scene.target, jnp.int32)
+
+    def tie(x):
+        if jnp.issubdtype(x.dtype, jnp.floating):
+            return x * one.astype(x.dtype)
+        if x.dtype == jnp.bool_:
+            return x & (zero == 0)
+        return x + zero.astype(x.dtype)
+
+    return jax.tree_util.tree_map(tie, carry)
+
+
 def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) -> RolloutResult:
     pc = config.planner_config
     dt_c = config.control_dt
@@ -631,7 +659,7 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
                 interventions=jnp.int32(0), traj=jnp.zeros((steps + 1, 4), f32),
                 plans=jnp.zeros((n_plans, t1, 2), f32), plan_starts=jnp.full((n_plans,), -1, jnp.int32),
                 plan_iterations=jnp.zeros((n_plans,), jnp.int32))
-    c = jax.lax.while_loop(lambda c: ~c.done, period, c0)
+    c = jax.lax.while_loop(lambda c: ~c.done, period, _tied(c0, weights, sc))
     n = jnp.minimum(c.k, steps) + 1
     idx = jnp.arange(steps + 1)
     traj = jnp.where((idx < n)[:, None], c.traj, c.traj[n - 1])

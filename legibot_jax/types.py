@@ -256,6 +256,10 @@ class PlannerConfig:
         loop: "fixed" (default: exactly the iteration count, one loop over every lane; see
             :func:`legibot_jax.optimize._minimise`), "while" (stop each lane at convergence or the cap)
             or "scan" (a static loop; reverse-mode differentiable through the iterations).
+        derivative: How a plan is differentiated (``jax.jvp``, ``jax.grad``; the rollout's gradient tuning):
+            "implicit" (default: the derivative of the minimiser, from its optimality condition,
+            :func:`legibot_jax.optimize.solve_lanes`; any optimiser and loop, forward or reverse mode) or
+            "unrolled" (through the optimiser's iterations; reverse mode only with ``loop = "scan"``).
         learning_rate: Adam's initial step size, m (it decays to 5 % over the iterations).
         warm_learning_rate: Adam's initial step size in warm-started replans, m: the shifted previous
             solution is close, so the first steps need not be as large.
@@ -305,6 +309,7 @@ class PlannerConfig:
     warm_iters: int | None = None
     optimizer: str = "adam"
     loop: str = "fixed"
+    derivative: str = "implicit"
     learning_rate: float = 0.05
     warm_learning_rate: float = 0.05
     warm_start: str = "path"
@@ -338,6 +343,8 @@ class PlannerConfig:
                 object.__setattr__(self, name, default)
         if self.warm_start not in ("path", "lanes"):
             raise InputError("planner.warm_start", '"path" or "lanes"', self.warm_start)
+        if self.derivative not in ("implicit", "unrolled"):
+            raise InputError("planner.derivative", '"implicit" or "unrolled"', self.derivative)
         if self.loop not in ("fixed", "while", "scan"):
             raise InputError("planner.loop", '"fixed", "while" or "scan"', self.loop)
 

@@ -195,3 +195,38 @@ def test_straight_paths_stop_at_arrival():
     paths = np.asarray(optimize.straight_paths(scene, w, CFG.replace(horizon=60)))
     d = np.linalg.norm(paths[:, -1] - np.asarray(scene.goals), axis=1)
     np.testing.assert_allclose(d, float(scene.arrive_distance), atol=1e-4)
+
+
+def _cold_plan(scene, cfg, weights):
+    t1 = cfg.horizon + 1
+    return optimize.plan_step(scene, weights, jnp.zeros((t1, 2)), jnp.zeros((cfg.max_goals, t1, 2)),
+                              jnp.asarray(False), jnp.asarray(0.0), config=cfg)
+
+
+def test_implicit_plan_derivative_is_the_minimisers_in_both_modes():
+    """``derivative = "implicit"`` (default): d path / d(λ_sim, λ_fov) from the optimality condition equals central
+    differences of a converged plan (damped Newton to 10⁻⁶ m, one start, so no lane switches), and reverse
+    mode runs through the solver's ``while_loop`` (which only the implicit rule makes possible) and agrees
+    with forward mode."""
+    scn = lj.load_scenario("fig1-two-goals")
+    cfg = scn.config.replace(horizon=6, n_starts=1, optimizer="newton", loop="while", task_iters=60,
+                             legible_iters=60, tol=1e-6)
+    assert cfg.derivative == "implicit"
+    scene = scn.scene
+
+    def path(theta, c=cfg):
+        w = scn.weights._replace(lambda_sim=theta[0], lambda_fov=theta[1])
+        return _cold_plan(scene, c, w).path
+
+    theta = jnp.array([float(scn.weights.lambda_sim), float(scn.weights.lambda_fov)], jnp.float32)
+    probe = jnp.asarray(np.random.default_rng(3).normal(size=(cfg.horizon + 1, 2)), jnp.float32)
+    both = jax.jit(lambda th: (jax.jacfwd(path)(th), jax.grad(lambda t: jnp.sum(probe * path(t)))(th)))
+    jac, rev = map(np.asarray, both(theta))  # (w+1, 2, 2) forward mode, (2,) reverse mode
+    assert np.all(np.isfinite(jac)) and np.abs(jac).max() > 1e-4  # λ moves the plan
+    f = jax.jit(path)
+    for k, eps in ((0, 1.0), (1, 0.3)):  # plan changes ≫ the solve's residual (~1e-4 m)
+        e = np.eye(2, dtype=np.float32)[k] * eps
+        fd = (np.asarray(f(theta + e)) - np.asarray(f(theta - e))) / (2 * eps)
+        np.testing.assert_allclose(jac[..., k], fd, atol=0.1 * np.abs(jac[..., k]).max(), err_msg=f"axis {k}")
+    np.testing.assert_allclose(rev, np.einsum("td,tdk->k", np.asarray(probe), jac), rtol=1e-3,
+                               atol=1e-5 * np.abs(jac).max())

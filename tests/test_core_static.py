@@ -125,7 +125,7 @@ def test_banded_hessian_equals_the_dense_hessian():
 def test_newton_and_scan_options_plan_finite_paths_and_scan_is_reverse_differentiable():
     scn = lj.load_scenario("fig1-two-goals")
     cfg = scn.config.replace(horizon=8, n_starts=3, optimizer="newton", loop="scan", task_iters=6,
-                             legible_iters=6, warm_iters=4)
+                             legible_iters=6, warm_iters=4, derivative="unrolled")  # through the iterations
     plan = lj.plan_to_numpy(lj.LegibilityPlanner(cfg).plan(scn.scene, scn.weights))
     assert np.all(np.isfinite(plan.path)) and int(plan.status) != lj.Status.NONFINITE_FALLBACK
     assert np.linalg.norm(plan.path[-1] - scn.target_goal.xy) < np.linalg.norm(scn.robot.xy - scn.target_goal.xy)
@@ -146,5 +146,7 @@ def test_unknown_optimizer_or_loop_is_an_error():
         lj.PlannerConfig(optimizer="sgd")
     with pytest.raises(lj.InputError, match="planner.loop"):
         lj.PlannerConfig(loop="for")
+    with pytest.raises(lj.InputError, match="planner.derivative"):
+        lj.PlannerConfig(derivative="finite-differences")
     assert lj.PlannerConfig(optimizer="newton").legible_iters == 20
     assert lj.PlannerConfig().legible_iters == 80

@@ -222,7 +222,10 @@ def test_gradients_through_a_short_rollout_match_finite_differences():
     from legibot_jax.rollout import _run
 
     scn = lj.load_scenario("toy-two-goals")  # O* faces the robot all along: L_soft is smooth in the path
-    pc = scn.config.replace(horizon=4, task_iters=6, legible_iters=6, warm_iters=6, n_starts=1, tol=1e-9)
+    # "unrolled": the derivative of the 6-iteration plans themselves, which central differences measure (the
+    # default "implicit" one is the minimiser's, tests/test_core_gradients.py)
+    pc = scn.config.replace(horizon=4, task_iters=6, legible_iters=6, warm_iters=6, n_starts=1, tol=1e-9,
+                            derivative="unrolled")
     cfg = RolloutConfig(pc)
     rs = rollout_scene(scn, cfg)
     scale = jnp.array([10.0, 1.0])  # θ in units of (10, 1) so that both partials are O(1)
@@ -443,7 +446,10 @@ def test_closed_loop_objective_gradient_over_any_two_weights():
     from legibot_jax.rollout import _objective_grad, objective_grad_fn, stack
 
     scn = lj.load_scenario("toy-two-goals")
-    pc = scn.config.replace(horizon=4, task_iters=6, legible_iters=6, warm_iters=6, n_starts=1, tol=1e-9)
+    # "unrolled": the derivative of the 6-iteration plans themselves, which central differences measure (the
+    # default "implicit" one is the minimiser's, tests/test_core_gradients.py)
+    pc = scn.config.replace(horizon=4, task_iters=6, legible_iters=6, warm_iters=6, n_starts=1, tol=1e-9,
+                            derivative="unrolled")
     cfg = RolloutConfig(pc)
     scenes, weights = stack([rollout_scene(scn, cfg)]), stack([scn.weights])
     base = jnp.ones(1, jnp.float32)

@@ -297,6 +297,9 @@ def test_tune_gradient_refinement_ascends_through_the_rollout(res, cfg):
     assert ref is not None and ref["mu"] == 0.5 and len(ref["steps"]) == 2
     start = ref["steps"][0]
     assert all(np.isfinite(start["grad"])) and np.any(np.abs(start["grad"]) > 0)
+    # implicit plan derivatives (through Adam's iterations, this objective's gradients on these two scenes were
+    # 1e26-1e30 or NaN at the points of benchmarks/bench_gradients.py)
+    assert np.max(np.abs(start["grad"])) < 10.0
     assert ref["steps"][1]["J"] >= start["J"]  # a step that lowers J is undone
     assert len(choice.sweeps) == 2 and choice.sweeps[1].legibility.shape == (len(NAMES), 1, 1)
     assert choice.feasible and choice.min_legibility >= target - 1e-9
