@@ -220,13 +220,13 @@ def test_implicit_plan_derivative_is_the_minimisers_in_both_modes():
 
     theta = jnp.array([float(scn.weights.lambda_sim), float(scn.weights.lambda_fov)], jnp.float32)
     probe = jnp.asarray(np.random.default_rng(3).normal(size=(cfg.horizon + 1, 2)), jnp.float32)
-    both = jax.jit(lambda th: (jax.jacfwd(path)(th), jax.grad(lambda t: jnp.sum(probe * path(t)))(th)))
-    jac, rev = map(np.asarray, both(theta))  # (w+1, 2, 2) forward mode, (2,) reverse mode
+    # one program: the path, its forward-mode jacobian and a reverse-mode gradient
+    every = jax.jit(lambda th: (path(th), jax.jacfwd(path)(th), jax.grad(lambda t: jnp.sum(probe * path(t)))(th)))
+    _, jac, rev = map(np.asarray, every(theta))  # (w+1, 2, 2) forward mode, (2,) reverse mode
     assert np.all(np.isfinite(jac)) and np.abs(jac).max() > 1e-4  # λ moves the plan
-    f = jax.jit(path)
     for k, eps in ((0, 1.0), (1, 0.3)):  # plan changes ≫ the solve's residual (~1e-4 m)
         e = np.eye(2, dtype=np.float32)[k] * eps
-        fd = (np.asarray(f(theta + e)) - np.asarray(f(theta - e))) / (2 * eps)
+        fd = (np.asarray(every(theta + e)[0]) - np.asarray(every(theta - e)[0])) / (2 * eps)
         np.testing.assert_allclose(jac[..., k], fd, atol=0.1 * np.abs(jac[..., k]).max(), err_msg=f"axis {k}")
     np.testing.assert_allclose(rev, np.einsum("td,tdk->k", np.asarray(probe), jac), rtol=1e-3,
                                atol=1e-5 * np.abs(jac).max())

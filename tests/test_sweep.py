@@ -8,6 +8,7 @@ starts first and compiles while this process does).
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -305,6 +306,28 @@ def test_tune_gradient_refinement_ascends_through_the_rollout(res, cfg):
     assert choice.feasible and choice.min_legibility >= target - 1e-9
     with pytest.raises(InputError):
         tune(NAMES, target, coarse=res, refine="newton")
+
+
+def test_a_nan_gradient_ends_the_ascent_and_the_evidence_stays_strict_json(res, monkeypatch, tmp_path):
+    """Through Adam's iterations (``derivative = "unrolled"``) the closed-loop gradient was NaN at some points, and
+    ``legibot tune --refine gradient --evidence`` then died in ``json.dumps``: a NaN gradient ends the ascent
+    where it started, and is reported as null."""
+    from legibot_jax.outputs import write_json
+    from legibot_jax.sweep import tuning
+
+    def nan_grad(*args, **kwargs):
+        return lambda theta, *a: (jnp.float32(0.25), jnp.full(2, jnp.nan), {})
+
+    monkeypatch.setattr(tuning, "objective_grad_fn", nan_grad)
+    target = float(res.legibility_soft.min(axis=0).min())
+    choice = tune(NAMES, target, mode="soft", coarse=res, refine="gradient", gradient_steps=3, batch_size=BATCH)
+    steps = choice.refinement["steps"]
+    assert [s["grad"] for s in steps] == [[None, None]] * 2 and steps[0]["J"] == 0.25
+    assert (steps[1]["lambda_sim"], steps[1]["lambda_fov"]) == (steps[0]["lambda_sim"], steps[0]["lambda_fov"])
+    assert not choice.refinement["kept"] and choice.feasible
+    write_json(tmp_path / "evidence.json", {"choice": choice.to_dict()})  # strict JSON: raised ValueError
+    assert json.loads((tmp_path / "evidence.json").read_text())["choice"]["refinement"]["steps"][0]["grad"] == [None,
+                                                                                                             None]
 
 
 def test_tune_picks_the_least_overhead_feasible_grid_point(res):

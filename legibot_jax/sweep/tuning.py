@@ -288,8 +288,9 @@ def tune(scenarios, target_legibility: float, lambda_sim=DEFAULT_LAMBDA_SIM, lam
         fine = sweep(res.scenarios, axes={res.axes[0]: [theta[0]], res.axes[1]: [theta[1]]}, **kw)
         sweeps.append(fine)
         f = choose(fine, target, mode, neighbourhood)
-        J_grid = trail[0]["J"]
-        kept = f.feasible and (not feas or max(t["J"] for t in trail) > J_grid + 1e-9)
+        J_grid = trail[0]["J"] if trail[0]["J"] is not None else -np.inf
+        kept = f.feasible and (not feas or max(t["J"] if t["J"] is not None else -np.inf for t in trail)
+                               > J_grid + 1e-9)
         if kept:
             best, minL, oh, feas = (fine, f.i, f.j), f.min_legibility, f.mean_overhead, True
         refinement = {"mu": float(mu), "steps": trail, "kept": bool(kept)}
@@ -337,7 +338,7 @@ def _gradient_ascent(res: SweepResult, i: int, j: int, mu: float, n_steps: int, 
     best_J, best_theta = float(J), theta.copy()
     for _ in range(int(n_steps)):
         g = np.asarray(g, np.float64)
-        trail.append({**point(theta), "J": float(J), "grad": [float(x) for x in g]})
+        trail.append({**point(theta), "J": num(J), "grad": [num(x) for x in g]})
         u = g * r
         norm = float(np.linalg.norm(u))
         if not np.isfinite(norm) or norm == 0.0:
@@ -350,5 +351,6 @@ def _gradient_ascent(res: SweepResult, i: int, j: int, mu: float, n_steps: int, 
                 best_J, best_theta = float(J), theta.copy()
         else:
             step *= 0.5
-    trail.append({**point(theta), "J": float(J), "grad": [float(x) for x in np.asarray(g, np.float64)]})
+    trail.append({**point(theta), "J": num(J), "grad": [num(x) for x in np.asarray(g, np.float64)]})
     return trail, best_theta
+
