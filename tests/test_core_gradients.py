@@ -224,9 +224,12 @@ def test_implicit_plan_derivative_is_the_minimisers_in_both_modes():
     every = jax.jit(lambda th: (path(th), jax.jacfwd(path)(th), jax.grad(lambda t: jnp.sum(probe * path(t)))(th)))
     _, jac, rev = map(np.asarray, every(theta))  # (w+1, 2, 2) forward mode, (2,) reverse mode
     assert np.all(np.isfinite(jac)) and np.abs(jac).max() > 1e-4  # λ moves the plan
-    for k, eps in ((0, 1.0), (1, 0.3)):  # plan changes ≫ the solve's residual (~1e-4 m)
+    # Steps whose plan changes are ≫ the float32 solve's residual (~1e-4 m): at (λ_sim, λ_fov) = (40, 1) the
+    # columns' relative error fell from 0.08 / 0.26 at steps 0.5 / 0.1 to 0.006 / 0.06 at these (and an
+    # element-wise 10 % bound at steps 1.0 / 0.3 held on one machine and failed on another).
+    for k, eps in ((0, 2.0), (1, 1.0)):
         e = np.eye(2, dtype=np.float32)[k] * eps
         fd = (np.asarray(every(theta + e)[0]) - np.asarray(every(theta - e)[0])) / (2 * eps)
-        np.testing.assert_allclose(jac[..., k], fd, atol=0.1 * np.abs(jac[..., k]).max(), err_msg=f"axis {k}")
+        assert np.linalg.norm(jac[..., k] - fd) <= 0.15 * np.linalg.norm(jac[..., k]), (k, jac[..., k], fd)
     np.testing.assert_allclose(rev, np.einsum("td,tdk->k", np.asarray(probe), jac), rtol=1e-3,
                                atol=1e-5 * np.abs(jac).max())
