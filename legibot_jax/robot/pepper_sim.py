@@ -472,11 +472,15 @@ class PepperSim:
     def _begin(self, state: MoveState, target=(0.0, 0.0, 0.0), goal=None, promise=None) -> None:
         """Replace the move task: the one place where a task starts (see :class:`MoveState`).
 
-        A moveTo in progress is interrupted (its call returns False).
+        A moveTo in progress is interrupted (its call returns False). A new moveTo's target is the velocity
+        it asks for at once (not zero until the next integration tick: the drive re-posts its moveTo from a
+        background thread, and a snapshot taken in between read a moving robot as one asked to stop).
         """
         with self._lock:
             interrupted, self._promise = self._promise, promise
             self._state, self._target, self._goal = state, tuple(target), goal
+            if state is MoveState.MOVE_TO and goal is not None:
+                self._target = self._move_to_command(self._period) or (0.0, 0.0, 0.0)
         if interrupted is not None:
             interrupted.setValue(False)
 
