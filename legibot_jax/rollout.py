@@ -24,15 +24,15 @@ ground-truth perception and no wall-clock deadline:
   last valid plan's path, expected paths and (when :func:`~legibot_jax.optimize.plan_step` takes
   ``warm_candidates``) every lane's own result, shifted by the exact elapsed ticks × dt.
 
-The loop over replan periods is a ``lax.while_loop`` bounded by ``steps`` control ticks that stops as
-soon as every rollout of a batch has ended (a ``lax.scan`` would keep planning for frozen runs); each
-period plans once and then runs its control ticks in a ``fori_loop`` (one copy of the tick in the program,
-not one per tick: the traced program has 38 % fewer equations, and its compile is shorter). Derivatives through a rollout are
-forward-mode (``jax.jvp`` / ``jax.jacfwd``), as the loop over periods is a ``while_loop``: two tangents for
-(λ_sim, λ_fov) cost about as much as two more rollouts, and need no checkpointing. Each plan's tangent is
+The loop over replan periods is a ``lax.while_loop`` bounded by ``steps`` control ticks that stops as soon as
+every rollout of a batch has ended (a ``lax.scan`` would keep planning for frozen runs); each period plans
+once and then runs its control ticks in a ``fori_loop`` (one copy of the tick in the program, not one per
+tick: the traced program has 38 % fewer equations, and its compile is shorter). Derivatives through a rollout
+are forward-mode (``jax.jvp`` / ``jax.jacfwd``), as the loop over periods is a ``while_loop``: two tangents
+for (λ_sim, λ_fov) cost about as much as two more rollouts, and need no checkpointing. Each plan's tangent is
 implicit (``PlannerConfig.derivative = "implicit"``, :func:`~legibot_jax.optimize.solve_lanes`): the
-derivative of the minimiser, from its optimality condition, not of the optimiser's iterations; through
-Adam's iterations the tangents of a closed-loop run grew to 10¹³–10³⁰ or NaN.
+derivative of the minimiser, from its optimality condition, not of the optimiser's iterations; through Adam's
+iterations the tangents of a closed-loop run grew to 10¹³–10³⁰ or NaN.
 
 Example:
     >>> from legibot_jax.rollout import RolloutConfig, rollout, rollout_scene
