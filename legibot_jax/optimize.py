@@ -149,6 +149,33 @@ def _fd_value_grad_hessian(f, x: jax.Array) -> tuple[jax.Array, jax.Array, jax.A
     return vals[0], grads[0], _assemble_band(hv, n)
 
 
+def abs_inverse(h: jax.Array, r: jax.Array, floor: float, damping=None, tiny: float = 0.0
+                ) -> tuple[jax.Array, jax.Array]:
+    r"""|H|⁻¹ r with the eigenvalues' magnitudes floored (and optionally damped): the Hessian modification of
+    the saddle-free Newton step (:func:`_newton_direction`) and of the implicit plan tangent (:func:`solve_lanes`).
+
+    .. math:: H = V \Lambda V^\top,\qquad |H|^{-1} r = V\,\operatorname{diag}\Big(\frac{1}{\max(|\lambda_i|,
+              f \max_j |\lambda_j| + \epsilon) + \mu (\operatorname{mean}|\lambda| + 10^{-6})}\Big) V^\top r
+
+    Args:
+        h: ``(m, m)`` symmetric matrix.
+        r: ``(m,)`` right-hand side.
+        floor: f, relative to the largest |λ|.
+        damping: μ (Levenberg–Marquardt, relative to the mean |λ|), or None for none.
+        tiny: ε, an absolute floor.
+
+    Returns:
+        ``((m,) solution, () bool)``: whether the decomposition is finite (a function of ``h`` alone, so a
+        caller may gate a tangent rule on it and stay linear in ``r``).
+    """
+    lam, v = jnp.linalg.eigh(h)
+    a = jnp.abs(lam)
+    d = jnp.maximum(a, floor * jnp.max(a) + tiny) if tiny else jnp.maximum(a, floor * jnp.max(a))
+    if damping is not None:
+        d = d + damping * (jnp.mean(a) + 1e-6)
+    return v @ ((v.T @ r) / d), jnp.all(jnp.isfinite(v)) & jnp.all(jnp.isfinite(d))
+
+
 def _newton_direction(g: jax.Array, h: jax.Array, mu: jax.Array) -> tuple[jax.Array, jax.Array]:
     r"""Saddle-free damped Newton step: the Hessian modification :math:`|H|` plus Levenberg–Marquardt damping.
 
@@ -171,10 +198,7 @@ def _newton_direction(g: jax.Array, h: jax.Array, mu: jax.Array) -> tuple[jax.Ar
         ``(δ (n, 2), μ)``; δ = 0 if the decomposition is not finite.
     """
     n = g.shape[0]
-    lam, v = jnp.linalg.eigh(h)
-    a = jnp.abs(lam)
-    a = jnp.maximum(a, 1e-4 * jnp.max(a)) + mu * (jnp.mean(a) + 1e-6)
-    dx = -v @ ((v.T @ g.reshape(-1)) / a)
+    dx = -abs_inverse(h, g.reshape(-1), 1e-4, mu)[0]
     big = jnp.max(jnp.abs(dx))
     dx = dx * jnp.minimum(1.0, NEWTON_MAX_STEP / jnp.maximum(big, 1e-12))
     ok = jnp.all(jnp.isfinite(dx))
@@ -469,11 +493,9 @@ def _implicit_solve_jvp(f, config, primals, tangents):
         eye = jnp.eye(2 * n, dtype=xb.dtype).reshape(2 * n, n, 2)
         h = jax.vmap(lambda e: lin(e, zero_a, zero_p)[1])(eye).reshape(2 * n, 2 * n)  # Hessian columns
         df_p, rhs = lin(jnp.zeros_like(xb), ta_b, tp)
-        lam, v = jnp.linalg.eigh(0.5 * (h + h.T))
-        a = jnp.abs(lam)
-        a = jnp.maximum(a, IMPLICIT_EIG_FLOOR * jnp.max(a) + 1e-12)
-        solvable = okb & jnp.all(jnp.isfinite(v)) & jnp.all(jnp.isfinite(a))  # primal only: the rule stays linear
-        dx = jnp.where(solvable, -(v @ ((v.T @ rhs.reshape(-1)) / a)).reshape(n, 2), 0.0)
+        step, finite = abs_inverse(0.5 * (h + h.T), rhs.reshape(-1), IMPLICIT_EIG_FLOOR, tiny=1e-12)
+        solvable = okb & finite  # primal only: the rule stays linear
+        dx = jnp.where(solvable, -step.reshape(n, 2), 0.0)
         return dx, df_p + jnp.sum(g * dx)
 
     dx, dfx = jax.vmap(lane)(x, a_leaves, [da[k] for k in ia], ok)
