@@ -1,6 +1,8 @@
 """Closed-loop benchmarks: a full restaurant run's wall time against simulated time, and in-loop replan latency.
 
-Run ``python benchmarks/bench_loop.py``; it prints a markdown table. ``run()`` returns the rows.
+Both engines of ``legibot simulate`` run in the same process: the Python loop (``--engine python``, the default)
+and the compiled JAX rollout (``--engine jax``, timed on its second run, after the compile). Run
+``python benchmarks/bench_loop.py``; it prints a markdown table. ``run()`` returns the rows.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import numpy as np
 
 import legibot_jax as lj
 from legibot_jax.sim import simulate
+from legibot_jax.sim.jax_engine import simulate_jax
 from legibot_jax.sim.loop import shared_planner
 
 
@@ -41,6 +44,16 @@ def run() -> list[dict]:
             rows.append({"benchmark": f"in-loop replan latency {name} {planner}", "value": float(np.median(lat)),
                          "unit": "ms", "note": f"p95 {np.percentile(lat, 95):.1f} ms, max {lat.max():.1f} ms, "
                                                f"{len(lat)} replans"})
+            t0 = time.perf_counter()
+            simulate_jax(scn, planner)
+            first = time.perf_counter() - t0
+            js = sorted((simulate_jax(scn, planner) for _ in range(3)), key=lambda r: r.wall_time)
+            j = js[1]  # the median of 3
+            rows.append({"benchmark": f"closed loop {name} {planner}, JAX engine: sim time / wall time",
+                         "value": j.sim_time / j.wall_time, "unit": "× real time",
+                         "note": f"{j.sim_time:.1f} s simulated in {j.wall_time:.3f} s (median of 3; first run with "
+                                 f"the compile {first:.1f} s); Python loop in the same process "
+                                 f"{r.sim_time / r.wall_time:.1f}×"})
     return rows
 
 

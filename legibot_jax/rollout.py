@@ -98,8 +98,9 @@ class RolloutConfig:
             ``legibot simulate`` does by default.
         safety_margin: The filter's clearance margin, m.
         safety_scales: The filter's candidate scales of the linear velocity.
-        record_plans: Also return every replan's path, winning lane and iteration count
-            (:attr:`RolloutResult.plans`; the Python loop logs them in ``RunResult.replans``).
+        record_plans: Also return every replan's path, expected paths, status, winning lane and iteration
+            count, and every control tick's command (:attr:`RolloutResult.plans`, :attr:`RolloutResult.commands`;
+            the Python loop logs them in ``RunResult.replans`` and ``RunResult.commands``).
         circle_slots: Circle capacity C of the rollout's planner scenes (:attr:`planner_config`): the observers
             away from any table plus ``max_people`` walker slots (tables live in the distance grid). The Python
             loop's planner pads to ``planner.max_circles`` (16 by default); a masked slot adds nothing to any
@@ -266,6 +267,12 @@ class RolloutResult(NamedTuple):
             after the end), else ``(0, w+1, 2)``; ``N = ⌈(steps+1)/R⌉``.
         plan_starts: ``(N,)`` int32 its winning lane (``Plan.start``), -1 where no plan was made.
         plan_iterations: ``(N,)`` int32 its iterations (``Plan.iterations``).
+        plan_expected: With ``record_plans``: ``(N, G, w+1, 2)`` its expected paths (``Plan.expected_paths``),
+            else ``(0, G, w+1, 2)``.
+        plan_status: ``(N,)`` int32 its :class:`~legibot_jax.types.Status` code.
+        commands: With ``record_plans``: ``(steps+1, 4)`` rows ``[t, vx, vy, ω]``, the command the control tick
+            starting at row k's time sent to the base (robot frame, after the safety filter, before the base's
+            clamp), as ``RunResult.commands``; ``n_rows − 1`` valid rows. Else ``(0, 4)``.
     """
 
     trajectory: jax.Array
@@ -281,6 +288,9 @@ class RolloutResult(NamedTuple):
     plans: jax.Array
     plan_starts: jax.Array
     plan_iterations: jax.Array
+    plan_expected: jax.Array
+    plan_status: jax.Array
+    commands: jax.Array
 
 
 # ---- building inputs (host, validated) -----------------------------------------------------------
@@ -541,6 +551,9 @@ class _Carry(NamedTuple):
     plans: jax.Array
     plan_starts: jax.Array
     plan_iterations: jax.Array
+    plan_expected: jax.Array
+    plan_status: jax.Array
+    commands: jax.Array
 
 
 def _vel_world(yaw, cmd):
@@ -612,10 +625,11 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
         ok = live & (plan.status != Status.NONFINITE_FALLBACK) & jnp.all(jnp.isfinite(plan.path))
         if config.record_plans:
             n = jnp.minimum(c.k // R, c.plans.shape[0] - 1)
-            c = c._replace(plans=c.plans.at[n].set(jnp.where(live, plan.path, c.plans[n])),
-                           plan_starts=c.plan_starts.at[n].set(jnp.where(live, plan.start, c.plan_starts[n])),
-                           plan_iterations=c.plan_iterations.at[n].set(
-                               jnp.where(live, plan.iterations, c.plan_iterations[n])))
+            keep = lambda a, new: a.at[n].set(jnp.where(live, new, a[n]))  # noqa: E731
+            c = c._replace(plans=keep(c.plans, plan.path), plan_starts=keep(c.plan_starts, plan.start),
+                           plan_iterations=keep(c.plan_iterations, plan.iterations),
+                           plan_expected=keep(c.plan_expected, plan.expected_paths),
+                           plan_status=keep(c.plan_status, plan.status.astype(jnp.int32)))
         return c._replace(path=jnp.where(ok, plan.path, c.path), expected=jnp.where(ok, plan.expected_paths, c.expected),
                           lanes=jnp.where(ok, lanes, c.lanes), lane=jnp.where(ok, lane, c.lane),
                           plan_k=jnp.where(ok, c.k, c.plan_k), has_plan=c.has_plan | ok,
@@ -639,6 +653,10 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
         base_cmd = clamp_twist(cmd, c.base_cmd, dt_c, limits, xp=jnp)
         xy, yaw = integrate_twist(c.xy, c.yaw, base_cmd, dt_c, xp=jnp)
         keep = lambda new, old: jnp.where(live, new, old)  # noqa: E731
+        if config.record_plans:
+            i = jnp.minimum(c.k, steps)
+            row = jnp.concatenate([t[None], cmd])
+            c = c._replace(commands=jax.lax.dynamic_update_slice(c.commands, keep(row, c.commands[i])[None], (i, 0)))
         return c._replace(k=c.k + live.astype(jnp.int32), xy=keep(xy, c.xy), yaw=keep(yaw, c.yaw),
                           base_cmd=keep(base_cmd, c.base_cmd), ctrl_prev=keep(cmd, c.ctrl_prev),
                           interventions=c.interventions + (live & intervened).astype(jnp.int32))
@@ -661,7 +679,10 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
                 collisions=jnp.int32(0), replans=jnp.int32(0), failed=jnp.int32(0),
                 interventions=jnp.int32(0), traj=jnp.zeros((steps + 1, 4), f32),
                 plans=jnp.zeros((n_plans, t1, 2), f32), plan_starts=jnp.full((n_plans,), -1, jnp.int32),
-                plan_iterations=jnp.zeros((n_plans,), jnp.int32))
+                plan_iterations=jnp.zeros((n_plans,), jnp.int32),
+                plan_expected=jnp.zeros((n_plans, pc.max_goals, t1, 2), f32),
+                plan_status=jnp.zeros((n_plans,), jnp.int32),
+                commands=jnp.zeros((steps + 1 if config.record_plans else 0, 4), f32))
     c = jax.lax.while_loop(lambda c: ~c.done, period, record(_tied(c0, weights, sc)))
     n = jnp.minimum(c.k, steps) + 1
     idx = jnp.arange(steps + 1)
@@ -671,7 +692,8 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
     return RolloutResult(trajectory=traj, n_rows=n.astype(jnp.int32), arrived=c.arrived, time=traj[n - 1, 0],
                          min_clearance=c.min_clear, collisions=c.collisions, path_length=length,
                          replans=c.replans, failed_plans=c.failed, safety_interventions=c.interventions,
-                         plans=c.plans, plan_starts=c.plan_starts, plan_iterations=c.plan_iterations)
+                         plans=c.plans, plan_starts=c.plan_starts, plan_iterations=c.plan_iterations,
+                         plan_expected=c.plan_expected, plan_status=c.plan_status, commands=c.commands)
 
 
 # ---- the simulated observer in JAX (differentiable) ----------------------------------------------

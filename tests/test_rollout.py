@@ -10,6 +10,7 @@ scenario (the README gives that run's deviations).
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 
@@ -25,10 +26,12 @@ from legibot_jax.control.kinematics import integrate_twist
 from legibot_jax.control.controller import clamp_twist, follow
 from legibot_jax.control.limits import RobotLimits
 from legibot_jax.control.safety import Obstacles, safe_command
-from legibot_jax.rollout import (RolloutConfig, default_steps, legibility, rollout, rollout_fn, rollout_scene,
-                                 trajectory)
+from legibot_jax import cli
+from legibot_jax.rollout import (RolloutConfig, default_max_time, default_steps, legibility, rollout, rollout_fn,
+                                 rollout_scene, trajectory)
 from legibot_jax.scenario import Observer
 from legibot_jax.sim import simulate
+from legibot_jax.sim.jax_engine import rollout_steps
 from legibot_jax.sim.loop import clearance_at
 
 ALL = lj.builtin_scenarios()
@@ -77,7 +80,10 @@ def setup():
         scns[name] = dataclasses.replace(scn, planner={**scn.planner, "grid_shape": scns[host].config.grid_shape})
         assert scns[name].config == scns[host].config, f"{name} no longer shares {host}'s config"
     cfgs = {n: RolloutConfig(s.config, record_plans=True) for n, s in scns.items()}
-    return scns, cfgs, default_steps(list(scns.values()), cfgs[ALL[0]])
+    # the bound `legibot simulate --engine jax` compiles for the longest timeout: its test reuses the program
+    steps = rollout_steps(max(default_max_time(s) for s in scns.values()), cfgs[ALL[0]])
+    assert steps >= default_steps(list(scns.values()), cfgs[ALL[0]])
+    return scns, cfgs, steps
 
 
 def _python_run(scn, **kw):
@@ -137,6 +143,46 @@ def test_rollout_matches_the_python_loop(setup, name):
     bodies = np.array([clearance_at(scn, row[1:3], row[0], observers=True) for row in tj])
     assert int(res.collisions) == int(np.sum(bodies < 0)) == run.collisions
     assert int(res.failed_plans) == 0
+
+
+def test_simulate_with_the_jax_engine_writes_the_rollouts_run(setup, tmp_path):
+    """``legibot simulate --engine jax`` writes run.json (and a plot and a GIF) from the compiled rollout:
+    the same trajectory, arrival and clearance, a command per control tick and every replan's plan."""
+    scns, cfgs, steps = setup
+    name = "restaurant-s2-target1"
+    scn, cfg = scns[name], cfgs[name]
+    out, gif, plot = tmp_path / "run.json", tmp_path / "run.gif", tmp_path / "run.png"
+    assert cli.main(["simulate", name, "--engine", "jax", "--out", str(out), "--gif", str(gif),
+                     "--plot", str(plot)]) == 0
+    assert gif.stat().st_size > 0 and plot.stat().st_size > 0
+    run = json.loads(out.read_text())
+    res = jax.device_get(rollout(rollout_scene(scn, cfg), scn.weights, cfg, steps))
+    tj = trajectory(res)
+    assert run["engine"] == "jax" and run["reached"] == bool(res.arrived) is True and run["stop_reason"] == "arrived"
+    np.testing.assert_array_equal(np.array(run["trajectory"]), np.round(tj, 4))
+    assert run["min_clearance"] == pytest.approx(float(res.min_clearance))
+    assert run["collisions"] == int(res.collisions) == 0
+    assert run["safety_interventions"] == int(res.safety_interventions)
+    # a command per control tick before arrival, stamped with its row's time and within the base's limits
+    cmds = np.array(run["commands"])
+    assert cmds.shape == (len(tj) - 1, 4)
+    np.testing.assert_allclose(cmds[:, 0], tj[:-1, 0], atol=1e-4)
+    assert np.all(np.hypot(cmds[:, 1], cmds[:, 2]) <= scn.robot.max_speed + 1e-3)
+    assert np.any(np.abs(cmds[:, 1]) > 0.1)
+    # one plan per replan period, starting where the robot stood when it was made, with every goal's expected path
+    plans = run["plans"]
+    assert len(plans) * run["plan_stride"] >= int(res.replans) > len(plans) * run["plan_stride"] - run["plan_stride"]
+    for p in plans:
+        row = tj[int(round(p["t"] * cfg.control_rate))]
+        assert row[0] == pytest.approx(p["t"], abs=1e-4)
+        assert np.allclose(p["path"][0], row[1:3], atol=2e-3)
+        assert set(p["expected_paths"]) == {g.name for g in scn.goals} and p["latency"] is None
+        assert p["status"] in {s.name.lower() for s in lj.Status}
+    assert run["replan_latency_s"]["median"] is None
+    # what the compiled loop cannot do is refused before any work, naming the flag
+    bag = tmp_path / "run.mcap"
+    assert cli.main(["simulate", name, "--engine", "jax", "--record", str(bag), "--out", str(tmp_path / "b.json")]) == 2
+    assert not bag.exists() and not (tmp_path / "b.json").exists()
 
 
 def test_new_weights_and_scenes_do_not_recompile(setup):

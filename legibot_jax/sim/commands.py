@@ -12,11 +12,13 @@ from tqdm.auto import tqdm
 
 from legibot_jax.argtypes import (add_objective_args, add_weight_args, load_with_overrides, positive_float,
                                   with_objective_args)
+from legibot_jax.errors import InputError
 from legibot_jax.evaluation import evaluate_run
 from legibot_jax.outputs import write_json
 from legibot_jax.ros2.record import BagRecorder
 from legibot_jax.scenario import load_scenario, restaurant_scenarios
 from legibot_jax.sim.animate import animate_run, plot_runs
+from legibot_jax.sim.jax_engine import simulate_jax
 from legibot_jax.sim.loop import shared_planner, simulate
 from legibot_jax.stack.bus import Bus
 from legibot_jax.tables import format_table
@@ -44,7 +46,16 @@ def run_row(run) -> dict:
 
 
 def _cmd_simulate(args) -> int:
+    if args.engine == "jax" and (args.record or args.perception != "ground-truth"):
+        flag = "--record" if args.record else "--perception"
+        raise InputError(flag, "no --record and --perception ground-truth with --engine jax (the compiled loop "
+                         "runs on the scenario's ground truth and has no message bus; use --engine python)",
+                         args.record or args.perception)
     scn = load_with_overrides(args)
+    if args.engine == "jax":
+        run = simulate_jax(scn, args.planner, max_time=args.max_time)
+        _write_run(scn, run, args)
+        return _report_simulate(run, args)
     bus = None
     recorder = None
     if args.record:
@@ -56,11 +67,20 @@ def _cmd_simulate(args) -> int:
     with recorder if recorder is not None else contextlib.nullcontext():
         run = simulate(scn, args.planner, perception=None if args.perception == "ground-truth" else args.perception,
                        bus=bus, max_time=args.max_time, check_deadline=True)
-        if args.plot:
-            plot_runs(scn, {args.planner: run}, args.plot)
-        if args.gif:
-            animate_run(run, args.gif)
-        write_json(args.out, run.to_json())
+        _write_run(scn, run, args)
+    return _report_simulate(run, args)
+
+
+def _write_run(scn, run, args) -> None:
+    """``--plot``, ``--gif`` and ``--out`` of one run (each file written whole, :mod:`legibot_jax.outputs`)."""
+    if args.plot:
+        plot_runs(scn, {args.planner: run}, args.plot)
+    if args.gif:
+        animate_run(run, args.gif)
+    write_json(args.out, run.to_json())
+
+
+def _report_simulate(run, args) -> int:
     print(format_table([run_row(run)]))
     print(f"wrote {args.out}" + "".join(f", {p}" for p in (args.plot, args.gif, args.record) if p))
     if run.collisions:
@@ -114,6 +134,10 @@ def register(sub) -> None:
     p.add_argument("--gif", help="run.gif to write")
     p.add_argument("--plot", help="run.png to write")
     p.add_argument("--record", help="run.mcap: record the stack's topics as a ROS 2 bag")
+    p.add_argument("--engine", choices=("python", "jax"), default="python",
+                   help="python: the production loop (perception, bag recording, plan deadlines); jax: the same "
+                        "loop compiled as one JAX program (legibot_jax.rollout; ground truth, no deadline), "
+                        "several times faster once compiled (default: python)")
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("demo", help="both planners on the built-in restaurant scenes: table, plots, GIFs")

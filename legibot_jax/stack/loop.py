@@ -87,6 +87,8 @@ class RunResult:
         wall_time: Wall-clock seconds the loop took.
         safety_interventions: Control steps at which the safety filter slowed or stopped the command.
         deadline_warning: The start-up warning when the warm replan was slower than the deadline, else None.
+        engine: "python" (this loop) or "jax" (the compiled rollout, :mod:`legibot_jax.sim.jax_engine`, whose
+            replans have no latency).
     """
 
     scenario: Scenario
@@ -104,6 +106,7 @@ class RunResult:
     wall_time: float
     safety_interventions: int = 0
     deadline_warning: str | None = None
+    engine: str = "python"
 
     @property
     def success(self) -> bool:
@@ -120,7 +123,7 @@ class RunResult:
 
     @property
     def latencies(self) -> np.ndarray:
-        return np.array([r["latency"] for r in self.replans if "path" in r])
+        return np.array([r["latency"] for r in self.replans if "path" in r and r["latency"] is not None], float)
 
     def to_json(self, max_plans: int = 200) -> dict:
         """The ``run.json`` schema (every replan's plan, decimated to at most ``max_plans``)."""
@@ -131,6 +134,7 @@ class RunResult:
         return {
             "scenario": self.scenario.name,
             "planner": self.planner,
+            "engine": self.engine,
             "weights": {k: float(v) for k, v in self.weights._asdict().items()},
             "control_dt": self.control_dt,
             "target": goals[self.target_index].name,
