@@ -26,6 +26,9 @@ The exported programs live in ``aot/`` inside JAX's persistent compilation cache
 is on, or in the folder given to :func:`enable`; :func:`disable` turns them off whatever the cache.
 :class:`~legibot_jax.planner.LegibilityPlanner` then plans through :func:`plan_step`. Only the planner
 object uses it: ``optimize.plan_step`` itself stays differentiable and vmappable.
+
+:func:`rollout` does the same for the closed-loop rollout that ``legibot simulate --engine jax`` runs
+(``rollout-<key>.bin`` and ``rollout-<key>-<machine>.xla``; the key adds the rollout's config and ``steps``).
 """
 
 from __future__ import annotations
@@ -129,7 +132,8 @@ def _registry_digest() -> str:
 
 
 def program_key(config: PlannerConfig, in_tree, avals) -> str:
-    """Hex digest naming the exported program of ``plan_step`` for these inputs (see the module docstring)."""
+    """Hex digest naming the exported program of ``plan_step`` (or, with ``config = (RolloutConfig, steps)``, of the
+    rollout) for these inputs (see the module docstring)."""
     import jaxlib
 
     parts = [jax.__version__, getattr(jaxlib, "__version__", ""), jax.default_backend(), _source_digest(),
@@ -154,12 +158,8 @@ def _export(config: PlannerConfig, in_tree, leaves, path: Path):
         return tuple(out)
 
     exported = jax.export.export(jax.jit(flat))(*leaves)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    for target, data in ((path, bytes(exported.serialize())),
-                         (path.with_suffix(".json"), json.dumps({"costs": sorted(names)}).encode())):
-        tmp = target.with_name(f"{target.name}.{os.getpid()}.tmp")
-        tmp.write_bytes(data)
-        os.replace(tmp, target)
+    _write(path, bytes(exported.serialize()))
+    _write(path.with_suffix(".json"), json.dumps({"costs": sorted(names)}).encode())
     return exported, sorted(names)
 
 
@@ -229,6 +229,42 @@ def _load(path: Path):
         return None
 
 
+def _write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (a temporary file beside it, then a rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def _compile(exported, leaves, xpath: Path):
+    """Compile ``exported`` for ``leaves`` and store the executable at ``xpath`` (:func:`_save_executable`).
+
+    One input sharding for every call: a warm start's leaves are the previous call's (committed) outputs, the
+    first call's are not, and without it the second call compiled the same program again (≈ 10 s inside the
+    control loop, whose first plans were then all late).
+    """
+    one = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    fn = jax.jit(exported.call, in_shardings=one).lower(*leaves).compile()
+    _save_executable(fn, xpath, leaves)
+    return fn
+
+
+def _flat(args) -> tuple:
+    """``(leaves, tree, avals)`` of a program's arguments: what its key and its lookup depend on."""
+    leaves, in_tree = jax.tree_util.tree_flatten(args)
+    return leaves, in_tree, tuple(jax.typeof(x) for x in leaves)
+
+
+def _paths(kind: str, config, in_tree, avals) -> tuple[Path, Path]:
+    """The exported program's file (``<kind>-<key>.bin``) and its executable's file on this machine (``.xla``)."""
+    where = directory()
+    if where is None:
+        raise RuntimeError("legibot_jax.aot is off: enable the compilation cache or call aot.enable(directory)")
+    path = where / f"{kind}-{program_key(config, in_tree, avals)[:40]}.bin"
+    return path, path.with_name(f"{path.stem}-{_machine_digest()[:16]}.xla")
+
+
 def plan_step(args: tuple, config: PlannerConfig) -> Plan:
     """``optimize.plan_step(*args, config=config)`` through the exported program for these inputs.
 
@@ -241,28 +277,57 @@ def plan_step(args: tuple, config: PlannerConfig) -> Plan:
         The same Plan as ``plan_step`` (the same program: loaded as a compiled executable, or compiled once
         per process, a persistent-cache hit when the cache is on).
     """
-    leaves, in_tree = jax.tree_util.tree_flatten(args)
-    avals = tuple(jax.typeof(x) for x in leaves)
+    leaves, in_tree, avals = _flat(args)
     k = (config, in_tree, avals)
     entry = _LOADED.get(k)
     if entry is None:
-        where = directory()
-        if where is None:
-            raise RuntimeError("legibot_jax.aot is off: enable the compilation cache or call aot.enable(directory)")
-        path = where / f"plan_step-{program_key(config, in_tree, avals)[:40]}.bin"
-        xpath = path.with_name(f"{path.stem}-{_machine_digest()[:16]}.xla")
+        path, xpath = _paths("plan_step", config, in_tree, avals)
         fn = _load_executable(xpath)
         got = _load(path)
         if fn is None or got is None:
             exported, names = got if got is not None else _export(config, in_tree, leaves, path)
-            # One input sharding for every call: a warm start's leaves are the previous plan's (committed)
-            # outputs, the cold plan's are not, and without it the second call compiled the same program again
-            # (≈ 10 s inside the control loop, whose first plans were then all late).
-            one = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-            fn = jax.jit(exported.call, in_shardings=one).lower(*leaves).compile()
-            _save_executable(fn, xpath, leaves)
+            fn = _compile(exported, leaves, xpath)
         else:
             names = got[1]
         entry = _LOADED[k] = (fn, _plan_tree(names))
     fn, out_tree = entry
     return jax.tree_util.tree_unflatten(out_tree, fn(*leaves))
+
+
+def rollout(scene, weights, config, steps: int):
+    """``rollout.rollout_fn(config, steps)(scene, weights)`` through a stored program, as :func:`plan_step`.
+
+    What ``legibot simulate --engine jax`` runs when the compilation cache is on: a later process loads the
+    compiled closed loop (``rollout-<key>-<machine>.xla``) instead of tracing, lowering and compiling it again
+    (the trace and lowering alone take seconds). The key digests the same as :func:`program_key`, with the
+    :class:`~legibot_jax.rollout.RolloutConfig` and ``steps`` as the config.
+
+    Args:
+        scene: A :class:`~legibot_jax.rollout.RolloutScene`.
+        weights: Weights.
+        config: The static :class:`~legibot_jax.rollout.RolloutConfig`.
+        steps: The static control-tick bound.
+
+    Returns:
+        The same :class:`~legibot_jax.rollout.RolloutResult` as ``rollout.rollout`` (device arrays).
+    """
+    from legibot_jax.rollout import RolloutResult, rollout_fn
+
+    leaves, in_tree, avals = _flat((scene, weights))
+    k = ("rollout", config, steps, in_tree, avals)
+    fn = _LOADED.get(k)
+    if fn is None:
+        path, xpath = _paths("rollout", (config, steps), in_tree, avals)
+        fn = _load_executable(xpath)
+        if fn is None:
+            try:
+                exported = jax.export.deserialize(bytearray(path.read_bytes()))
+            except Exception:  # missing or unreadable: export (trace and lower) again
+                run = rollout_fn(config, steps)
+                flat = lambda *lv: tuple(jax.tree_util.tree_leaves(run(*jax.tree_util.tree_unflatten(in_tree, lv))))  # noqa: E731
+                exported = jax.export.export(jax.jit(flat))(*leaves)
+                _write(path, bytes(exported.serialize()))
+            fn = _compile(exported, leaves, xpath)
+        _LOADED[k] = fn
+    tree = jax.tree_util.tree_structure(RolloutResult(*range(len(RolloutResult._fields))))
+    return jax.tree_util.tree_unflatten(tree, fn(*leaves))

@@ -230,3 +230,30 @@ def test_the_program_key_is_the_same_in_every_process():
     assert len(keys) == 1 and len(next(iter(keys))) == 64
     assert any(isinstance(c, type(test_the_program_key_is_the_same_in_every_process.__code__)) for t in lj.costs.TERMS.values()
                for c in t.fn.__code__.co_consts)  # the case the key must survive is really there
+
+
+def test_the_jax_engines_rollout_is_stored_and_loaded_like_the_plan_step(aot_dir):
+    """``simulate --engine jax`` with the cache on runs the closed loop through ``aot.rollout``: the stored program
+    gives ``rollout.rollout``'s run bit for bit, and a fresh start loads its executable and compiles nothing."""
+    import dataclasses
+
+    from legibot_jax.rollout import RolloutConfig, rollout, rollout_scene
+    from legibot_jax.sim.jax_engine import rollout_steps, simulate_jax
+
+    aot.enable(aot_dir)  # the module's folder (an earlier test may have pointed aot elsewhere)
+    scn, cfg = _small()
+    scn = dataclasses.replace(scn, planner={**scn.planner, "task_iters": cfg.task_iters,
+                                            "legible_iters": cfg.legible_iters, "warm_iters": cfg.warm_iters})
+    assert scn.config == cfg
+    first = simulate_jax(scn, max_time=8.0)
+    assert len(list(aot_dir.glob("rollout-*.bin"))) == 1 and len(list(aot_dir.glob("rollout-*.xla"))) == 1
+    rcfg = RolloutConfig(cfg, record_plans=True)
+    ref = jax.device_get(rollout(rollout_scene(scn, rcfg, max_time=8.0), scn.weights, rcfg, rollout_steps(8.0, rcfg)))
+    np.testing.assert_array_equal(first.trajectory, np.asarray(ref.trajectory[: int(ref.n_rows)], np.float64))
+    assert len(first.replans) == int(ref.replans) > 10
+    aot.enable(aot_dir)  # a fresh process: nothing loaded, the files are read back
+    with compiles() as n:
+        again = simulate_jax(scn, max_time=8.0)
+    assert n == [], n  # the executable is loaded, not compiled
+    np.testing.assert_array_equal(again.trajectory, first.trajectory)
+    np.testing.assert_array_equal(again.commands, first.commands)

@@ -23,6 +23,7 @@ import time
 import jax
 import numpy as np
 
+from legibot_jax import aot
 from legibot_jax.errors import InputError
 from legibot_jax.optimize import baseline_weights
 from legibot_jax.rollout import RolloutConfig, default_max_time, rollout, rollout_scene, trajectory
@@ -76,7 +77,9 @@ def simulate_jax(scenario: Scenario, planner: str = "legible", weights: Weights 
     rs = rollout_scene(scenario, cfg, max_time=max_time)
     steps = rollout_steps(max_time, cfg)
     t0 = time.perf_counter()
-    res = jax.tree_util.tree_map(np.asarray, jax.device_get(rollout(rs, weights, cfg, steps)))
+    # with the compilation cache on, a stored executable: a later process neither traces nor compiles (aot)
+    out = aot.rollout(rs, weights, cfg, steps) if aot.directory() is not None else rollout(rs, weights, cfg, steps)
+    res = jax.tree_util.tree_map(np.asarray, jax.device_get(out))
     wall = time.perf_counter() - t0
     traj = trajectory(res)
     n = len(traj)
