@@ -27,8 +27,9 @@ is on, or in the folder given to :func:`enable`; :func:`disable` turns them off 
 :class:`~legibot_jax.planner.LegibilityPlanner` then plans through :func:`plan_step`. Only the planner
 object uses it: ``optimize.plan_step`` itself stays differentiable and vmappable.
 
-:func:`rollout` does the same for the closed-loop rollout that ``legibot simulate --engine jax`` runs
-(``rollout-<key>.bin`` and ``rollout-<key>-<machine>.xla``; the key adds the rollout's config and ``steps``).
+:func:`call` does the same for any other program: ``legibot simulate --engine jax`` stores the closed-loop
+rollout with it (``rollout-<key>.bin`` and ``rollout-<key>-<machine>.xla``; the key adds the rollout's config and
+``steps``).
 """
 
 from __future__ import annotations
@@ -132,8 +133,8 @@ def _registry_digest() -> str:
 
 
 def program_key(config: PlannerConfig, in_tree, avals) -> str:
-    """Hex digest naming the exported program of ``plan_step`` (or, with ``config = (RolloutConfig, steps)``, of the
-    rollout) for these inputs (see the module docstring)."""
+    """Hex digest naming the exported program of ``plan_step`` (or of another program, ``config`` being the
+    ``key`` of :func:`call`) for these inputs (see the module docstring)."""
     import jaxlib
 
     parts = [jax.__version__, getattr(jaxlib, "__version__", ""), jax.default_backend(), _source_digest(),
@@ -294,40 +295,40 @@ def plan_step(args: tuple, config: PlannerConfig) -> Plan:
     return jax.tree_util.tree_unflatten(out_tree, fn(*leaves))
 
 
-def rollout(scene, weights, config, steps: int):
-    """``rollout.rollout_fn(config, steps)(scene, weights)`` through a stored program, as :func:`plan_step`.
 
-    What ``legibot simulate --engine jax`` runs when the compilation cache is on: a later process loads the
-    compiled closed loop (``rollout-<key>-<machine>.xla``) instead of tracing, lowering and compiling it again
-    (the trace and lowering alone take seconds). The key digests the same as :func:`program_key`, with the
-    :class:`~legibot_jax.rollout.RolloutConfig` and ``steps`` as the config.
+def call(kind: str, fn, args: tuple, key, out_tree):
+    """``fn(*args)`` through a stored program, as :func:`plan_step` does for the planner.
+
+    The first process exports ``fn`` for these inputs to ``<kind>-<key>.bin``, compiles it and stores the
+    executable (``<kind>-<key>-<machine>.xla``); a later one loads the executable and neither traces nor compiles.
+    ``legibot simulate --engine jax`` runs the closed-loop rollout through it
+    (:func:`legibot_jax.sim.jax_engine.simulate_jax`).
 
     Args:
-        scene: A :class:`~legibot_jax.rollout.RolloutScene`.
-        weights: Weights.
-        config: The static :class:`~legibot_jax.rollout.RolloutConfig`.
-        steps: The static control-tick bound.
+        kind: The program's name in its files (``"rollout"``).
+        fn: A jittable function of ``args`` whose output is a pytree of arrays with structure ``out_tree``.
+        args: Its positional arguments (pytrees of arrays).
+        key: Everything static that ``fn``'s program depends on beyond the package's source, the term registry and
+            the inputs' avals (which :func:`program_key` digests anyway), as a value with a stable ``repr``: for the
+            rollout, its ``(RolloutConfig, steps)``.
+        out_tree: The output's tree structure.
 
     Returns:
-        The same :class:`~legibot_jax.rollout.RolloutResult` as ``rollout.rollout`` (device arrays).
+        ``fn(*args)``, computed by the same program (device arrays).
     """
-    from legibot_jax.rollout import RolloutResult, rollout_fn
-
-    leaves, in_tree, avals = _flat((scene, weights))
-    k = ("rollout", config, steps, in_tree, avals)
-    fn = _LOADED.get(k)
-    if fn is None:
-        path, xpath = _paths("rollout", (config, steps), in_tree, avals)
-        fn = _load_executable(xpath)
-        if fn is None:
+    leaves, in_tree, avals = _flat(args)
+    k = (kind, key, in_tree, avals)
+    compiled = _LOADED.get(k)
+    if compiled is None:
+        path, xpath = _paths(kind, key, in_tree, avals)
+        compiled = _load_executable(xpath)
+        if compiled is None:
             try:
                 exported = jax.export.deserialize(bytearray(path.read_bytes()))
             except Exception:  # missing or unreadable: export (trace and lower) again
-                run = rollout_fn(config, steps)
-                flat = lambda *lv: tuple(jax.tree_util.tree_leaves(run(*jax.tree_util.tree_unflatten(in_tree, lv))))  # noqa: E731
+                flat = lambda *lv: tuple(jax.tree_util.tree_leaves(fn(*jax.tree_util.tree_unflatten(in_tree, lv))))  # noqa: E731
                 exported = jax.export.export(jax.jit(flat))(*leaves)
                 _write(path, bytes(exported.serialize()))
-            fn = _compile(exported, leaves, xpath)
-        _LOADED[k] = fn
-    tree = jax.tree_util.tree_structure(RolloutResult(*range(len(RolloutResult._fields))))
-    return jax.tree_util.tree_unflatten(tree, fn(*leaves))
+            compiled = _compile(exported, leaves, xpath)
+        _LOADED[k] = compiled
+    return jax.tree_util.tree_unflatten(out_tree, compiled(*leaves))

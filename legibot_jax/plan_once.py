@@ -25,7 +25,7 @@ def plan_dict(plan: Plan) -> dict:
     return {
         "path": np.round(p.path, 4).tolist(),
         "costs": {k: float(v) for k, v in p.costs.items()},
-        "status": Status(int(p.status)).name.lower(),
+        "status": Status(int(p.status)).label,
         "iterations": int(p.iterations),
         "start": int(p.start),
     }

@@ -20,6 +20,11 @@ class Status(enum.IntEnum):
     MAX_ITERATIONS = 1  #: the iteration cap was reached first (the plan is still usable)
     NONFINITE_FALLBACK = 2  #: the optimiser produced a non-finite value; the initial path is returned
 
+    @property
+    def label(self) -> str:
+        """The name the JSON outputs use: ``"converged"``, ``"max_iterations"``, ``"nonfinite_fallback"``."""
+        return self.name.lower()
+
 
 class Scene(NamedTuple):
     """Everything the planner sees, padded to static capacities, with masks.

@@ -233,7 +233,7 @@ def test_the_program_key_is_the_same_in_every_process():
 
 
 def test_the_jax_engines_rollout_is_stored_and_loaded_like_the_plan_step(aot_dir):
-    """``simulate --engine jax`` with the cache on runs the closed loop through ``aot.rollout``: the stored program
+    """``simulate --engine jax`` with the cache on runs the closed loop through ``aot.call``: the stored program
     gives ``rollout.rollout``'s run bit for bit, and a fresh start loads its executable and compiles nothing."""
     import dataclasses
 

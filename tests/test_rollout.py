@@ -177,7 +177,7 @@ def test_simulate_with_the_jax_engine_writes_the_rollouts_run(setup, tmp_path):
         assert row[0] == pytest.approx(p["t"], abs=1e-4)
         assert np.allclose(p["path"][0], row[1:3], atol=2e-3)
         assert set(p["expected_paths"]) == {g.name for g in scn.goals} and p["latency"] is None
-        assert p["status"] in {s.name.lower() for s in lj.Status}
+        assert p["status"] in {"converged", "max_iterations", "nonfinite_fallback"}  # run.json's names
     assert run["replan_latency_s"]["median"] is None
     # what the compiled loop cannot do is refused before any work, naming the flag
     bag = tmp_path / "run.mcap"

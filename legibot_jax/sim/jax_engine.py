@@ -26,7 +26,8 @@ import numpy as np
 from legibot_jax import aot
 from legibot_jax.errors import InputError
 from legibot_jax.optimize import baseline_weights
-from legibot_jax.rollout import RolloutConfig, default_max_time, rollout, rollout_scene, trajectory
+from legibot_jax.rollout import (RolloutConfig, RolloutResult, default_max_time, rollout, rollout_fn, rollout_scene,
+                                 trajectory)
 from legibot_jax.scenario import Scenario
 from legibot_jax.stack.loop import RunResult
 from legibot_jax.types import Status, Weights
@@ -34,6 +35,8 @@ from legibot_jax.types import Status, Weights
 #: Control ticks are rounded up to a multiple of this (20 s at 20 Hz), so that scenarios whose timeouts differ
 #: a little share one compiled program (``steps`` is static; the run's own timeout is its scenario's).
 STEPS_BUCKET = 400
+#: The tree of a :class:`~legibot_jax.rollout.RolloutResult` (the stored program's output, :func:`legibot_jax.aot.call`).
+_RESULT_TREE = jax.tree_util.tree_structure(RolloutResult(*range(len(RolloutResult._fields))))
 
 
 def rollout_steps(max_time: float, config: RolloutConfig) -> int:
@@ -78,7 +81,10 @@ def simulate_jax(scenario: Scenario, planner: str = "legible", weights: Weights 
     steps = rollout_steps(max_time, cfg)
     t0 = time.perf_counter()
     # with the compilation cache on, a stored executable: a later process neither traces nor compiles (aot)
-    out = aot.rollout(rs, weights, cfg, steps) if aot.directory() is not None else rollout(rs, weights, cfg, steps)
+    if aot.directory() is not None:
+        out = aot.call("rollout", rollout_fn(cfg, steps), (rs, weights), (cfg, steps), _RESULT_TREE)
+    else:
+        out = rollout(rs, weights, cfg, steps)
     res = jax.tree_util.tree_map(np.asarray, jax.device_get(out))
     wall = time.perf_counter() - t0
     traj = trajectory(res)
@@ -91,7 +97,7 @@ def simulate_jax(scenario: Scenario, planner: str = "legible", weights: Weights 
         if res.plan_starts[i] < 0 or i * every >= n:
             continue
         replans.append({"t": i * every * dt_c, "latency": None,
-                        "status": Status(int(res.plan_status[i])).name.lower(),
+                        "status": Status(int(res.plan_status[i])).label,
                         "path": res.plans[i].astype(np.float64),
                         "expected": res.plan_expected[i, :n_goals].astype(np.float64),
                         "target": scenario.target_index, "costs": {}})

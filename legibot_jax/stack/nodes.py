@@ -220,7 +220,7 @@ class PlannerNode:
             return
         latency = time.perf_counter() - t0
         ok = status != Status.NONFINITE_FALLBACK and np.all(np.isfinite(plan.path))
-        self.log.append({"t": t, "latency": latency, "status": Status(status).name.lower(), "dropped": self.dropped,
+        self.log.append({"t": t, "latency": latency, "status": Status(status).label, "dropped": self.dropped,
                          "path": plan.path, "expected": plan.expected_paths[: len(self.scenario.goals)],
                          "target": self.target, "costs": {k: float(v) for k, v in plan.costs.items()}})
         if ok:

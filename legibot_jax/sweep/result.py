@@ -14,7 +14,7 @@ from legibot_jax.types import PlannerConfig, Status
 #: The JSON schema tag written by :meth:`SweepResult.to_dict`.
 SCHEMA = "legibot-sweep/1"
 #: Status names by code, for the JSON.
-STATUS_NAMES = [s.name.lower() for s in Status]
+STATUS_NAMES = [s.label for s in Status]
 
 
 def num(v) -> float | None:
