@@ -179,6 +179,14 @@ def test_simulate_with_the_jax_engine_writes_the_rollouts_run(setup, tmp_path):
         assert set(p["expected_paths"]) == {g.name for g in scn.goals} and p["latency"] is None
         assert p["status"] in {"converged", "max_iterations", "nonfinite_fallback"}  # run.json's names
     assert run["replan_latency_s"]["median"] is None
+    # `legibot compare --engine jax` runs both planners through the same compiled loop
+    cmp = tmp_path / "cmp"
+    assert cli.main(["compare", name, "--engine", "jax", "--out", str(cmp)]) == 0
+    leg = json.loads((cmp / "runs" / f"{name}-legible.json").read_text())
+    base = json.loads((cmp / "runs" / f"{name}-baseline.json").read_text())
+    assert leg["engine"] == base["engine"] == "jax" and leg["trajectory"] == run["trajectory"]
+    assert base["weights"]["lambda_sim"] == base["weights"]["lambda_fov"] == 0.0 < leg["weights"]["lambda_sim"]
+    assert base["reached"] and base["trajectory"] != leg["trajectory"]
     # what the compiled loop cannot do is refused before any work, naming the flag
     bag = tmp_path / "run.mcap"
     assert cli.main(["simulate", name, "--engine", "jax", "--record", str(bag), "--out", str(tmp_path / "b.json")]) == 2

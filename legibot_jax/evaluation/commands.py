@@ -16,7 +16,7 @@ from legibot_jax.evaluation.render import render_study_stimuli
 from legibot_jax.evaluation.study import analyze_responses, power_wmw_details
 from legibot_jax.evaluation.study_site import build_study
 from legibot_jax.scenario import load_scenario
-from legibot_jax.sim import simulate
+from legibot_jax.sim import simulate, simulate_jax
 from legibot_jax.tables import format_cell, format_table
 
 
@@ -39,7 +39,8 @@ def cmd_evaluate(args) -> int:
 
 def cmd_compare(args) -> int:
     """``legibot compare [SCENARIO …] --out DIR``."""
-    res = compare_planners(args.scenarios or None, args.out, seed=args.seed, **_observer_kw(args))
+    res = compare_planners(args.scenarios or None, args.out, seed=args.seed,
+                           simulate=simulate_jax if args.engine == "jax" else None, **_observer_kw(args))
     print(res["table"])
     print()
     rows = []
@@ -163,6 +164,8 @@ def register(subparsers) -> None:
     p.add_argument("scenarios", nargs="*", metavar="SCENARIO", help="scenario names or .toml files")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
+    p.add_argument("--engine", choices=("python", "jax"), default="python",
+                   help="the closed loop of `legibot simulate --engine` (default: python)")
     _observer_args(p)
     p.set_defaults(func=cmd_compare)
 
