@@ -32,9 +32,10 @@ from legibot_jax.scenario import Scenario
 from legibot_jax.stack.loop import RunResult
 from legibot_jax.types import Status, Weights
 
-#: Control ticks are rounded up to a multiple of this (20 s at 20 Hz), so that scenarios whose timeouts differ
-#: a little share one compiled program (``steps`` is static; the run's own timeout is its scenario's).
-STEPS_BUCKET = 400
+#: Control ticks are rounded up to a multiple of this (200 s at 20 Hz), so that scenarios whose timeouts differ
+#: share one compiled program (``steps`` is static and sizes only the recorded arrays; the loop stops when the run
+#: ends, at its own scenario's timeout at the latest): every built-in scenario's default timeout fits one bound.
+STEPS_BUCKET = 4000
 #: The tree of a :class:`~legibot_jax.rollout.RolloutResult` (the stored program's output, :func:`legibot_jax.aot.call`).
 _RESULT_TREE = jax.tree_util.tree_structure(RolloutResult(*range(len(RolloutResult._fields))))
 
