@@ -220,14 +220,22 @@ def _save_executable(compiled, path: Path, leaves) -> None:
     os.replace(tmp, path)
 
 
-def _load(path: Path):
-    """(exported, cost names) from ``path``, or None when it is missing or does not deserialise."""
+def _read_exported(path: Path):
+    """The exported program stored at ``path``, or None when it is missing or does not deserialise."""
     try:
-        exported = jax.export.deserialize(bytearray(path.read_bytes()))
-        names = json.loads(path.with_suffix(".json").read_text())["costs"]
-        return exported, list(names)
+        return jax.export.deserialize(bytearray(path.read_bytes()))
     except Exception:  # missing, truncated, from another writer mid-way: export again
         return None
+
+
+def _load(path: Path):
+    """(exported, cost names) from ``path``, or None when either file is missing or does not read."""
+    exported = _read_exported(path)
+    try:
+        names = json.loads(path.with_suffix(".json").read_text())["costs"]
+    except Exception:  # missing or truncated: export again
+        return None
+    return None if exported is None else (exported, list(names))
 
 
 def _write(path: Path, data: bytes) -> None:
@@ -323,9 +331,8 @@ def call(kind: str, fn, args: tuple, key, out_tree):
         path, xpath = _paths(kind, key, in_tree, avals)
         compiled = _load_executable(xpath)
         if compiled is None:
-            try:
-                exported = jax.export.deserialize(bytearray(path.read_bytes()))
-            except Exception:  # missing or unreadable: export (trace and lower) again
+            exported = _read_exported(path)
+            if exported is None:  # missing or unreadable: export (trace and lower) again
                 flat = lambda *lv: tuple(jax.tree_util.tree_leaves(fn(*jax.tree_util.tree_unflatten(in_tree, lv))))  # noqa: E731
                 exported = jax.export.export(jax.jit(flat))(*leaves)
                 _write(path, bytes(exported.serialize()))

@@ -170,7 +170,7 @@ def abs_inverse(h: jax.Array, r: jax.Array, floor: float, damping=None, tiny: fl
     """
     lam, v = jnp.linalg.eigh(h)
     a = jnp.abs(lam)
-    d = jnp.maximum(a, floor * jnp.max(a) + tiny) if tiny else jnp.maximum(a, floor * jnp.max(a))
+    d = jnp.maximum(a, floor * jnp.max(a) + tiny)  # + 0.0 changes no bit: both sides are ≥ 0
     if damping is not None:
         d = d + damping * (jnp.mean(a) + 1e-6)
     return v @ ((v.T @ r) / d), jnp.all(jnp.isfinite(v)) & jnp.all(jnp.isfinite(d))
