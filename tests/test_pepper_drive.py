@@ -255,7 +255,11 @@ def test_reconnect_after_server_restart_leaves_the_robot_stopped(sim, mode, capl
         assert all(args[:3] == (0.0, 0.0, 0.0) for name, args in after if name == "move")
         assert not [name for name, _ in after if name in ("moveTo", "moveToward")]
         assert drive.move_to_state is MoveToState.IDLE
-        held = [r.getMessage() for r in caplog.records if "held until" in r.getMessage()]
+        def held_messages():  # logged on the reconnect thread right after the counter moves
+            return [r.getMessage() for r in caplog.records if "held until" in r.getMessage()]
+
+        assert wait_for(lambda: bool(held_messages()), 2.0)
+        held = held_messages()
         assert held and "--resume-after-reconnect" in held[0] and "resume()" in held[0]  # names the CLI flag
         assert sim.state()["target"] == (0.0, 0.0, 0.0)
         assert wait_for(lambda: sim.state()["velocity"] == (0.0, 0.0, 0.0), 2.0)

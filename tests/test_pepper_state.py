@@ -180,7 +180,13 @@ def test_a_link_drop_moves_the_state_through_the_qi_signal(caplog):
             assert _wait_for(lambda: drive.state is S.DOWN, 2.0)
             assert len(sim.calls()) == n_calls
             assert not drive.connected
-            lost = [r.getMessage() for r in caplog.records if "lost the link" in r.getMessage()]
+
+            def lost_messages():
+                return [r.getMessage() for r in caplog.records if "lost the link" in r.getMessage()]
+
+            # The qi thread moves the state first and logs right after, so the record may trail the state.
+            assert _wait_for(lambda: bool(lost_messages()), 2.0)
+            lost = lost_messages()
             assert lost and ("disconnected" in lost[0] or "ALMotion unregistered" in lost[0])  # qi's signals
             sim.restart()
             assert _wait_for(lambda: drive.state is S.HELD, 5.0) and drive.reconnects == 1
