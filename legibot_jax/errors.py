@@ -22,6 +22,15 @@ class InputError(ValueError):
             msg += f", got {_plain(got)!r}"
         super().__init__(msg)
 
+    def __reduce__(self):
+        # Pickled with its fields, so that it crosses a process boundary (the demo's drawing worker) whole:
+        # the default would call ``InputError(message)`` and fail for the missing ``expected``.
+        return _rebuild, (type(self), self.field, self.expected, self.got, self.source)
+
+
+def _rebuild(cls, field, expected, got, source):
+    return cls(field, expected, got, source=source)
+
 
 def _plain(got: object) -> object:
     """``got`` with numpy scalars and arrays as plain Python numbers and lists (``-0.3``, not ``np.float64(-0.3)``)."""

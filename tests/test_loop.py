@@ -218,3 +218,70 @@ def test_closed_loop_on_synthetic_perception_reaches_the_target(planner, name):
     assert run.reached and run.collisions == 0, (run.stop_reason, run.min_clearance)
     assert seen["map"] > 10 and seen["observer"] > 10
     assert sum(r["status"] == "stale_input" for r in run.replans) <= 3
+
+
+# ---- legibot demo: the main job, end to end ------------------------------------------------------------------
+
+def test_demo_writes_its_table_runs_plot_and_gif(planner, tmp_path, capsys):
+    """``legibot demo`` on one restaurant scene: both planners arrive without collision, every file is written
+    whole (plots and GIFs by the drawing worker when a second core is free), and the summary's rows agree with
+    the run files and with the observer's legibility of their trajectories."""
+    import json
+
+    from PIL import Image
+
+    from legibot_jax import cli
+    from legibot_jax.evaluation import evaluate_run
+
+    name = "restaurant-s1-target0"
+    out = tmp_path / "demo"
+    assert cli.main(["demo", "--scenarios", name, "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [f"{name}.png", f"{name}-legible.gif", f"{name}-legible.json", f"{name}-baseline.json", "summary.json"])
+    rows = json.loads((out / "summary.json").read_text())["rows"]
+    assert [r["planner"] for r in rows] == ["legible", "baseline"]
+    scn = lj.load_scenario(name)
+    for row in rows:
+        run = json.loads((out / f"{name}-{row['planner']}.json").read_text())
+        assert row["arrived"] and row["collisions"] == 0 and run["planner"] == row["planner"]
+        ev = evaluate_run(scn, np.asarray(run["trajectory"], float))
+        assert ev["L_soft"] == pytest.approx(row["L_soft"], abs=1e-6)
+    assert rows[0]["L_soft"] > rows[1]["L_soft"]  # the legible run reads as going to its target sooner
+    with Image.open(out / f"{name}-legible.gif") as im:
+        assert im.n_frames > 10
+    with Image.open(out / f"{name}.png") as im:
+        assert im.size == (550, 700)  # figsize (5.5, 7) at 100 dpi
+    assert "restaurant-s1-target0" in capsys.readouterr().out
+
+
+def test_demo_refuses_a_folder_in_the_way_of_one_of_its_files_before_any_run(tmp_path, capsys):
+    """Every file the demo would write is checked first: a folder where a plot goes is bad input (exit 2, the
+    path named), and nothing is written."""
+    from legibot_jax import cli
+
+    name = "restaurant-s1-target0"
+    out = tmp_path / "demo"
+    (out / f"{name}.png").mkdir(parents=True)
+    assert cli.main(["demo", "--scenarios", name, "--out", str(out), "--no-gif"]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and f"{name}.png" in err and "a regular file" in err
+    assert [p.name for p in out.iterdir()] == [f"{name}.png"]
+
+
+@pytest.mark.parametrize("spare", [1, 0], ids=["worker", "inline"])
+def test_the_demos_drawing_worker_raises_a_failed_calls_error_whole(tmp_path, spare):
+    """The demo's writer (a spawned worker process when a core is spare, else inline) raises the error of a
+    failed call again with its fields (InputError pickles whole), and runs the calls in order."""
+    from legibot_jax.errors import InputError
+    from legibot_jax.outputs import write_json
+    from legibot_jax.sim.commands import _Renderer
+
+    (tmp_path / "adir.json").mkdir()
+    done = []
+    with pytest.raises(InputError) as e:
+        with _Renderer(spare) as r:
+            r.submit(write_json, tmp_path / "a.json", {"a": 1}, done=lambda: done.append("a"))
+            r.submit(write_json, tmp_path / "adir.json", {"b": 2})
+            r.wait()
+    assert e.value.field == str(tmp_path / "adir.json") and "regular file" in e.value.expected
+    assert (tmp_path / "a.json").read_text().strip().startswith("{") and done == ["a"]

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
+import os
 import sys
 import time
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +17,7 @@ from legibot_jax.argtypes import (add_objective_args, add_weight_args, load_with
                                   with_objective_args)
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation import evaluate_run
-from legibot_jax.outputs import write_json
+from legibot_jax.outputs import check_output_file, write_json
 from legibot_jax.ros2.record import BagRecorder
 from legibot_jax.scenario import load_scenario, restaurant_scenarios
 from legibot_jax.sim.animate import animate_run, plot_runs
@@ -89,13 +92,68 @@ def _report_simulate(run, args) -> int:
     return 0 if run.success else 1
 
 
+def _spare_cores() -> int:
+    """CPU cores this process may use beyond the one that runs the closed loop."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        n = os.cpu_count() or 1
+    return max(0, n - 1)
+
+
+class _Renderer:
+    """Draws the demo's plots and GIFs in one worker process while the main process runs the next scenario.
+
+    The closed loop keeps one core busy (the planner's small XLA kernels and the Python loop around them), so on a
+    machine with a second core the drawing (≈ 1 s per GIF, README Benchmarks) costs no wall time but its last GIF.
+    The worker is spawned, not forked (the main process has JAX's threads running), and imports matplotlib while
+    the planner compiles. With one core, or ``workers=0``, every call runs inline. An error in the worker is
+    raised again by :meth:`wait`, as the inline call would have raised it.
+    """
+
+    def __init__(self, workers: int):
+        self._pool = None
+        self._futures: list[Future] = []
+        if workers > 0:
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+
+    def submit(self, fn, *args, done=None) -> None:
+        """Run ``fn(*args)`` (a module-level function: it is pickled by name); ``done()`` after it returns."""
+        if self._pool is None:
+            fn(*args)
+            if done is not None:
+                done()
+            return
+        fut = self._pool.submit(fn, *args)
+        if done is not None:
+            fut.add_done_callback(lambda f: not f.cancelled() and f.exception() is None and done())
+        self._futures.append(fut)
+
+    def wait(self) -> None:
+        """Block until every submitted call has finished; raise the first one's error, if any."""
+        for fut in self._futures:
+            fut.result()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=exc_type is not None)
+
+
 def _cmd_demo(args) -> int:
     out = Path(args.out)
     scenarios = [with_objective_args(load_scenario(s), args) for s in (args.scenarios or restaurant_scenarios())]
+    for scn in scenarios:  # every file the demo writes, checked before any work (a folder in the way, ...)
+        kinds = ("png", "legible.json", "baseline.json") + (() if args.no_gif else ("legible.gif",))
+        for kind in kinds:
+            check_output_file(out / f"{scn.name}{'.' if kind == 'png' else '-'}{kind}", "--out", make_parents=True)
+    check_output_file(out / "summary.json", "--out", make_parents=True)
     t0 = time.perf_counter()
-    rows, all_runs = [], {}
+    rows = []
     steps = len(scenarios) * (2 + (0 if args.no_gif else 1))
-    with tqdm(total=steps, desc="legibot demo", dynamic_ncols=True) as bar:
+    with tqdm(total=steps, desc="legibot demo", dynamic_ncols=True) as bar, _Renderer(_spare_cores()) as draw:
         bar.set_postfix_str("compiling the planner (once; cached for later runs)")
         for scn in scenarios:
             shared_planner(scn.config).warmup(scn.scene, scn.weights)
@@ -105,15 +163,13 @@ def _cmd_demo(args) -> int:
                 rows.append(run_row(runs[planner]))
                 bar.set_postfix_str(f"{scn.name} {planner}", refresh=False)
                 bar.update(1)
-            all_runs[scn.name] = runs
-            plot_runs(scn, runs, out / f"{scn.name}.png")
+            draw.submit(plot_runs, scn, runs, out / f"{scn.name}.png")
             if not args.no_gif:
-                animate_run(runs["legible"], out / f"{scn.name}-legible.gif")
-                bar.set_postfix_str(f"{scn.name} gif", refresh=False)
-                bar.update(1)
-    for name, runs in all_runs.items():
-        for planner, run in runs.items():
-            write_json(out / f"{name}-{planner}.json", run.to_json())
+                draw.submit(animate_run, runs["legible"], out / f"{scn.name}-legible.gif", done=lambda: bar.update(1))
+            for planner, run in runs.items():
+                draw.submit(write_json, out / f"{scn.name}-{planner}.json", run.to_json())
+        bar.set_postfix_str("drawing", refresh=True)
+        draw.wait()
     write_json(out / "summary.json", {"rows": rows, "wall_time_s": time.perf_counter() - t0})
     print(format_table(rows))
     print(f"\nwrote {out}/ (plots, GIFs, runs, summary.json) in {time.perf_counter() - t0:.1f} s")
