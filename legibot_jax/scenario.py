@@ -171,14 +171,20 @@ class Scenario:
         The goal capacity fits the scenario's own goals: ``max_goals`` is their count unless the table sets it.
         A delivery's goals are known when it starts, and every goal slot costs an expected-path lane and a
         C_Sim column in every iteration, filled or not (2 goals in 4 slots cost a warm replan ≈ 1.1–1.4× more).
-        The observer, circle and segment capacities keep their defaults (perception may add people), raised
-        to fit the scenario.
+
+        The circle capacity fits the scenario's moving discs: :func:`circle_capacity` of its people plus its
+        observers (an observer away from every table walks), so 4 slots for every built-in scenario, instead
+        of the 16 of :class:`PlannerConfig`. Each slot is computed in every iteration of every lane; 16 empty
+        ones cost a warm replan ≈ 1.1× and a batch of plans ≈ 1.4× (README, Benchmarks). A closed loop fed by
+        perception, whose tracks are not the scenario's, plans with at least the default 16
+        (:func:`legibot_jax.stack.loop.run_closed_loop`). The observer and segment capacities keep their
+        defaults, raised to fit the scenario. A ``[planner]`` key wins over each of these.
         """
         kw = {k: v for k, v in self.planner.items() if k in _CONFIG_KEYS}
         defaults = PlannerConfig()
         kw.setdefault("max_goals", len(self.goals))
         kw.setdefault("max_observers", max(defaults.max_observers, len(self.observers)))
-        kw.setdefault("max_circles", max(defaults.max_circles, len(self.people)))  # moving people only
+        kw.setdefault("max_circles", circle_capacity(len(self.people) + len(self.observers)))
         kw.setdefault("max_segments", max(defaults.max_segments, len(self.segments)))
         res = float(kw.get("grid_resolution", defaults.grid_resolution))
         if self.grid is not None:
@@ -267,6 +273,16 @@ class Scenario:
     def scene(self) -> Scene:
         """The Scene at t = 0 with the robot at its start."""
         return self.build_scene()
+
+
+#: Circle slots come in multiples of this (:func:`circle_capacity`), so that scenarios with a few more or fewer
+#: people share one compiled planner.
+CIRCLE_BUCKET = 4
+
+
+def circle_capacity(n_discs: int) -> int:
+    """Circle slots for ``n_discs`` moving discs: the next multiple of :data:`CIRCLE_BUCKET`, at least one bucket."""
+    return CIRCLE_BUCKET * max(1, -(-int(n_discs) // CIRCLE_BUCKET))
 
 
 def _pad(a: np.ndarray, n: int, width: int, field: str) -> tuple[np.ndarray, np.ndarray]:

@@ -24,7 +24,7 @@ from legibot_jax.control.safety import SafetyFilter
 from legibot_jax.scenario import Scenario
 from legibot_jax.stack.nodes import ControllerNode, PlannerNode, WorldNode
 from legibot_jax.stack.bus import Bus
-from legibot_jax.types import Weights
+from legibot_jax.types import PlannerConfig, Weights
 
 
 class SimClock:
@@ -292,6 +292,9 @@ def run_closed_loop(scenario: Scenario, drive, *, planner: str = "legible", weig
         max_speed=scenario.robot.max_speed, max_accel=scenario.robot.max_accel, kinematics=scenario.robot.kinematics)
     use_map = perception is not None and hasattr(perception, "grid_shape")
     config = scenario.config.replace(grid_shape=tuple(perception.grid_shape)) if use_map else scenario.config
+    if perception is not None and "max_circles" not in scenario.planner:
+        # perceived tracks (a diner's noisy position off its seat, a ghost) are not the scenario's people
+        config = config.replace(max_circles=max(config.max_circles, PlannerConfig().max_circles))
     pl = planner_obj or shared_planner(config)
     world = WorldNode(scenario, bus, target_changes)
     pnode = PlannerNode(scenario, bus, pl, weights, baseline=(planner == "baseline"), plan_fn=plan_fn,
