@@ -298,14 +298,17 @@ def batched_rows(scn, n: int = 256) -> list[dict]:
             return jax.vmap(lambda w: plan_step(scene, w, wp, we, jnp.asarray(False), jnp.asarray(0.0), config=c))(ws)
         return batched
 
-    fns = {BEFORE: make(cfg.replace(loop="while")), "after: default": make(cfg)}
+    c16 = cfg.replace(max_circles=16)
+    fns = {BEFORE: (make(cfg.replace(loop="while")), scn.scene),
+           "16 circle slots (the capacity before Scenario.config fitted it, 2026-12-21)": (make(c16), scn.build_scene(c16)),
+           f"after: default ({cfg.max_circles} circle slots)": (make(cfg), scn.scene)}
     best = {k: np.inf for k in fns}
-    for k, f in fns.items():
-        jax.block_until_ready(f(scn.scene, grid))
+    for k, (f, sc) in fns.items():
+        jax.block_until_ready(f(sc, grid))
     for _ in range(3):
-        for k, f in fns.items():
+        for k, (f, sc) in fns.items():
             t0 = time.perf_counter()
-            jax.block_until_ready(f(scn.scene, grid))
+            jax.block_until_ready(f(sc, grid))
             best[k] = min(best[k], time.perf_counter() - t0)
     return [{"benchmark": f"batched plans/s, vmap over {grid.shape[0]} (λ_sim, λ_fov), {k}", "value": grid.shape[0] / t,
              "unit": "plans/s", "note": f"cold starts ({cfg.task_iters} + {cfg.legible_iters} iterations), w=20 "

@@ -12,8 +12,9 @@ ground-truth perception and no wall-clock deadline:
   since it was made) on the scene the planner node would build: static tables and walls, the observers
   that do not sit at a table and the walking people as discs of ``person_radius`` (people predicted at
   their current velocity), O* with its head heading at that time; its circle capacity is the rollout's
-  ``circle_slots`` (4: lone observers and walker slots; tables live in the distance grid), not the loop's
-  ``planner.max_circles`` (16): empty slots add nothing to the costs but cost time in every iteration;
+  ``circle_slots`` (4: lone observers and walker slots; tables live in the distance grid), at most
+  ``planner.max_circles`` (a scenario's config fits it to its people and observers: 4 for every built-in,
+  as in the Python loop): empty slots add nothing to the costs but cost time in every iteration;
 * the trajectory controller (:func:`~legibot_jax.control.controller.follow`, the same array-generic
   function the Python controller calls) turns the plan into a twist, the base clamps it to its limits
   (:func:`~legibot_jax.control.controller.clamp_twist`) and integrates it exactly
@@ -103,7 +104,8 @@ class RolloutConfig:
             the Python loop logs them in ``RunResult.replans`` and ``RunResult.commands``).
         circle_slots: Circle capacity C of the rollout's planner scenes (:attr:`planner_config`): the observers
             away from any table plus ``max_people`` walker slots (tables live in the distance grid). The Python
-            loop's planner pads to ``planner.max_circles`` (16 by default); a masked slot adds nothing to any
+            loop's planner pads to ``planner.max_circles`` (``Scenario.config`` fits it to the scenario: 4 for
+            every built-in; :class:`PlannerConfig`'s default is 16); a masked slot adds nothing to any
             cost or gradient, but every slot is computed in every iteration of every lane, and on a CPU the
             clearance terms' cost grows with C (README, rollout speed: 16 → 4 slots is about 3× per replan).
             None keeps ``planner.max_circles``. A scene with more discs raises a CapacityError naming it.

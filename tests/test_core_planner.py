@@ -41,7 +41,8 @@ def test_changing_counts_and_weights_does_not_recompile(planner, restaurant):
         n_goals = 1 + k % cfg.max_goals
         scene = lj.make_scene(cfg, goals=rng.uniform(-3, 3, (n_goals, 2)), target=0, robot_xy=(0.0, 0.0),
                               observers=rng.uniform(-3, 3, (k % (cfg.max_observers + 1), 4)) * [1, 1, 1, 0] + [0, 0, 0, 2],
-                              circles=np.c_[rng.uniform(-3, 3, (k * 2, 2)), np.full(k * 2, 0.3)],
+                              circles=np.c_[rng.uniform(-3, 3, (n_c := (k * 2) % (cfg.max_circles + 1), 2)),
+                                            np.full(n_c, 0.3)],
                               segments=rng.uniform(-3, 3, (k * 3, 4)))
         weights = lj.make_weights(lambda_sim=float(k), lambda_fov=0.5 * k)
         plan = jax.block_until_ready(planner.plan(scene, weights))

@@ -150,12 +150,20 @@ def test_mid_run_target_change_turns_toward_the_new_target(planner):
 
 
 def test_changing_number_of_people_does_not_recompile(planner, restaurant):
+    """Within one circle capacity, any number of people shares one compiled planner. A scenario's own capacity
+    fits its people and observers in buckets of 4 (2 observers + 0–2 walkers: 4 slots; + 3 walkers: 8)."""
+    from legibot_jax.scenario import circle_capacity
+
     walkers = tuple(Person(f"w{i}", 0.3, np.array([[0.0, -2.0 + i, 0.0], [60.0, 2.0 + i, 0.0]]))
                     for i in range(3))
-    simulate(restaurant, "legible", max_time=1.0)
+    assert [dataclasses.replace(restaurant, people=walkers[:k]).config.max_circles for k in range(4)] == [4, 4, 4, 8]
+    assert [circle_capacity(n) for n in (0, 1, 4, 5, 9)] == [4, 4, 4, 8, 12]
+    fixed = {**restaurant.planner, "max_circles": 8}  # a [planner] key wins over the fit
+    simulate(dataclasses.replace(restaurant, planner=fixed), "legible", max_time=1.0)
     before = plan_step._cache_size()
     for k in range(4):
-        scn = dataclasses.replace(restaurant, people=walkers[:k])
+        scn = dataclasses.replace(restaurant, people=walkers[:k], planner=fixed)
+        assert scn.config.max_circles == 8
         run = simulate(scn, "legible", max_time=1.0)
         assert len(run.replans) >= 4
     assert plan_step._cache_size() == before
@@ -207,9 +215,16 @@ def test_clearance_helper_matches_geometry():
 
 
 @pytest.mark.parametrize("name", ["restaurant-s1-target0", "restaurant-s2-target1"])
-def test_closed_loop_on_synthetic_perception_reaches_the_target(planner, name):
-    """People, the observer and the map (walls, tables) all come from the synthetic camera + LIDAR."""
+def test_closed_loop_on_synthetic_perception_reaches_the_target(planner, name, monkeypatch):
+    """People, the observer and the map (walls, tables) all come from the synthetic camera + LIDAR. Perceived
+    tracks are not the scenario's people, so the loop plans with the default 16 circle slots, not the
+    scenario's fitted 4."""
+    from legibot_jax.stack import loop as stack_loop
+
     scn = lj.load_scenario(name)
+    asked = []
+    shared = stack_loop.shared_planner
+    monkeypatch.setattr(stack_loop, "shared_planner", lambda c: asked.append(c) or shared(c))
     bus = Bus()
     seen = {"map": 0, "observer": 0}
     bus.subscribe("/map", lambda m: seen.__setitem__("map", seen["map"] + 1))
@@ -218,6 +233,7 @@ def test_closed_loop_on_synthetic_perception_reaches_the_target(planner, name):
     assert run.reached and run.collisions == 0, (run.stop_reason, run.min_clearance)
     assert seen["map"] > 10 and seen["observer"] > 10
     assert sum(r["status"] == "stale_input" for r in run.replans) <= 3
+    assert scn.config.max_circles == 4 and [c.max_circles for c in asked] == [16]
 
 
 # ---- legibot demo: the main job, end to end ------------------------------------------------------------------

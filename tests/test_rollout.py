@@ -369,7 +369,8 @@ def test_fewer_circle_slots_plan_the_same():
     from legibot_jax.optimize import plan_step
     from legibot_jax.rollout import planner_scene
 
-    base = lj.load_scenario("crossing-pedestrian").config  # one planner config for both scenes: two programs
+    # one planner config for both scenes (two programs), with the 16 slots of PlannerConfig's default
+    base = lj.load_scenario("crossing-pedestrian").config.replace(max_circles=16)
     for name in ("crossing-pedestrian", "fig1-two-goals"):  # a walker in its slot; two lone observers
         scn = lj.load_scenario(name)
         plans = []
