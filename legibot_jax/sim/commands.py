@@ -5,7 +5,9 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import signal
 import sys
+import threading
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
@@ -124,7 +126,16 @@ class _Renderer:
             if done is not None:
                 done()
             return
-        fut = self._pool.submit(fn, *args)
+        if not self._futures and threading.current_thread() is threading.main_thread():
+            # The first submit starts the worker. It inherits an ignored SIGINT across exec, from its first line
+            # on: Ctrl-C is the main process's to handle (the demo stops; the worker finishes its file and exits).
+            old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+            try:
+                fut = self._pool.submit(fn, *args)
+            finally:
+                signal.signal(signal.SIGINT, old)
+        else:
+            fut = self._pool.submit(fn, *args)
         if done is not None:
             fut.add_done_callback(lambda f: not f.cancelled() and f.exception() is None and done())
         self._futures.append(fut)
