@@ -104,13 +104,17 @@ def _spare_cores() -> int:
 
 
 class _Renderer:
-    """Draws the demo's plots and GIFs in one worker process while the main process runs the next scenario.
+    """Writes the demo's plots, GIFs and run files in one worker process while the main process runs the next scenario.
 
     The closed loop keeps one core busy (the planner's small XLA kernels and the Python loop around them), so on a
-    machine with a second core the drawing (≈ 1 s per GIF, README Benchmarks) costs no wall time but its last GIF.
-    The worker is spawned, not forked (the main process has JAX's threads running), and imports matplotlib while
-    the planner compiles. With one core, or ``workers=0``, every call runs inline. An error in the worker is
-    raised again by :meth:`wait`, as the inline call would have raised it.
+    machine with a second core the drawing (≈ 1–2 s per scenario, README Benchmarks) costs no wall time but the
+    last scenario's. The worker is spawned, not forked (the main process has JAX's threads running), at the first
+    :meth:`submit`: it imports the package while the second scenario runs. With ``workers=0`` (one core) every
+    call runs inline. An error in the worker is raised again by :meth:`wait`, as the inline call would have
+    raised it.
+
+    Args:
+        workers: 0 (inline) or more (one worker process).
     """
 
     def __init__(self, workers: int):
