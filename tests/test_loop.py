@@ -158,12 +158,13 @@ def test_changing_number_of_people_does_not_recompile(planner, restaurant):
                     for i in range(3))
     assert [dataclasses.replace(restaurant, people=walkers[:k]).config.max_circles for k in range(4)] == [4, 4, 4, 8]
     assert [circle_capacity(n) for n in (0, 1, 4, 5, 9)] == [4, 4, 4, 8, 12]
-    fixed = {**restaurant.planner, "max_circles": 8}  # a [planner] key wins over the fit
-    simulate(dataclasses.replace(restaurant, planner=fixed), "legible", max_time=1.0)
+    fixed = {**restaurant.planner, "max_circles": 4}  # a [planner] key wins over the fit
+    assert dataclasses.replace(restaurant, people=walkers, planner=fixed).config.max_circles == 4
+    simulate(restaurant, "legible", max_time=1.0)  # the shared planner's program (4 slots)
     before = plan_step._cache_size()
-    for k in range(4):
-        scn = dataclasses.replace(restaurant, people=walkers[:k], planner=fixed)
-        assert scn.config.max_circles == 8
+    for k in range(3):  # 2 observers + 0, 1, 2 walkers: within the 4 slots
+        scn = dataclasses.replace(restaurant, people=walkers[:k])
+        assert scn.config == restaurant.config
         run = simulate(scn, "legible", max_time=1.0)
         assert len(run.replans) >= 4
     assert plan_step._cache_size() == before
