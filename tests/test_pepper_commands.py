@@ -81,8 +81,12 @@ def test_run_drives_the_simulated_pepper_and_records_a_bag(tmp_path, capsys, req
             elif conn.topic == "/tf":
                 tfs.append(reader.deserialize(raw, conn.msgtype))
     assert {"/odom", "/tf", "/cmd_vel", "/plan", "/expected_paths", "/observer"} <= topics
+    # the bag ends once the stopped robot has braked to rest, where the robot is now
     last = odoms[-1].pose.pose.position  # /odom is in Pepper's odometry frame
-    assert (last.x, last.y) == pytest.approx((st["xy"][0], st["xy"][1]), abs=0.05)
+    assert (last.x, last.y) == pytest.approx((st["xy"][0], st["xy"][1]), abs=0.01)
+    twist = odoms[-1].twist.twist
+    assert math.hypot(twist.linear.x, twist.linear.y) < 1e-3 and abs(twist.angular.z) < 1e-3
+    assert st["velocity"] == pytest.approx((0.0, 0.0, 0.0), abs=1e-3)
     m2o = next(t.transform for tf in tfs for t in tf.transforms if t.child_frame_id == "odom")
     assert (m2o.translation.x, m2o.translation.y) == pytest.approx(tuple(t_map_odom), abs=1e-3)
     assert 2 * math.atan2(m2o.rotation.z, m2o.rotation.w) == pytest.approx(-0.5, abs=1e-3)

@@ -89,6 +89,36 @@ def cmd_pepper_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _odom_until_rest(drive: PepperDrive, bus: Bus, clock, period: float = 0.1, timeout: float = 3.0,
+                     still: float = 1e-3) -> bool:
+    """Publish ``/odom`` while the stopped robot brakes, until it is at rest or ``timeout`` s have passed.
+
+    ``run_closed_loop`` stops the drive as it ends; Pepper then decelerates over a few tenths of a second.
+    Publishing the odometry meanwhile makes a recorded bag end with the pose the robot came to rest at.
+
+    Args:
+        drive: The connected drive, already stopped.
+        bus: The run's bus (a recorder attached to it writes each ``/odom``).
+        clock: The loop's clock (``now()``, ``sleep(s)``).
+        period: Seconds between odometry reads.
+        timeout: Give up after this many seconds (the robot is then reported as still moving).
+        still: Speed below which the robot counts as at rest, m/s and rad/s.
+
+    Returns:
+        Whether the robot was seen at rest.
+    """
+    t_end = clock.now() + timeout
+    while True:
+        odom = drive.odom()
+        bus.publish("/odom", odom)
+        if math.hypot(*odom.vel_world) < still and abs(odom.omega) < still:
+            return True
+        if clock.now() >= t_end:
+            log.warning("Pepper at %s: still moving %.1f s after the stop", drive.url, timeout)
+            return False
+        clock.sleep(period)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """``legibot run SCENARIO --robot URL``: the closed loop on a Pepper, optionally recorded.
 
@@ -139,6 +169,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             bus.subscribe("/humans", freshness("humans"))
             t0 = time.monotonic()
             result = loop.run_closed_loop(scn, drive, planner=args.planner, clock=clock, bus=bus, max_time=args.max_time)
+            _odom_until_rest(drive, bus, clock)  # the bag ends where the robot came to rest, not where it was stopped
     except PepperConnectionError as e:
         if recorder is not None:
             recorder.abort()
