@@ -87,14 +87,18 @@ def test_anchor_maps_odometry_into_the_scenario_frame(sim):
     with PepperDrive(sim.url) as drive:
         drive.anchor((2.0, 1.0), math.pi / 2)
         drive_for(drive, CmdVel(0.0, 0.3, 0.0, 0.0), 1.0)
+        moving = drive.odom()
+        # compare poses at rest: a slow machine can take a while between two reads, and the robot brakes
+        drive.stop()
+        assert wait_for(lambda: sim.state()["velocity"] == (0.0, 0.0, 0.0), 3.0)
         o = drive.odom()
-    st = sim.state()
+        st = sim.state()
     # the robot drove forward along its own x: along +y in the anchored map frame
     assert st["xy"][0] > 0.1 and abs(st["xy"][1]) < 0.02
     assert o.xy[1] - 1.0 == pytest.approx(st["xy"][0], abs=0.03)
     assert o.xy[0] == pytest.approx(2.0, abs=0.03)
     assert o.yaw == pytest.approx(math.pi / 2, abs=0.02)
-    assert o.vel_world[1] > 0.1 and abs(o.vel_world[0]) < 0.02
+    assert moving.vel_world[1] > 0.1 and abs(moving.vel_world[0]) < 0.02
 
 
 @pytest.mark.parametrize("mode", MODES)
