@@ -111,7 +111,7 @@ def test_a_second_process_loads_the_executable_and_compiles_nothing(aot_dir, tmp
     assert list(aot_dir.glob("plan_step-*.xla"))
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "LEGIBOT_JAX_CACHE": "off"}
     out = subprocess.run([sys.executable, "-c", LOAD_SCRIPT, str(aot_dir), str(tmp_path / "path.npy")],
-                         capture_output=True, text=True, env=env, timeout=180)
+                         capture_output=True, text=True, env=env, timeout=600)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split()[-2:] == ["compiles", "0"], out.stdout
     np.testing.assert_array_equal(np.load(tmp_path / "path.npy"), np.asarray(here.path))
@@ -142,7 +142,7 @@ def test_an_executable_fetched_from_the_compilation_cache_never_breaks_a_later_p
         aot.enable(aot_dir)  # back to the module's folder
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "LEGIBOT_JAX_CACHE": "off"}
     out = subprocess.run([sys.executable, "-c", LOAD_SCRIPT, str(where), str(tmp_path / "path.npy")],
-                         capture_output=True, text=True, env=env, timeout=180)
+                         capture_output=True, text=True, env=env, timeout=600)
     assert out.returncode == 0, out.stderr
     np.testing.assert_array_equal(np.load(tmp_path / "path.npy"), np.asarray(first.path))
 

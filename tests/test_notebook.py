@@ -50,7 +50,7 @@ def executed(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     mp.setenv("LEGIBOT_JAX_CACHE", "off")
     try:
-        NotebookClient(nb, timeout=600, kernel_name="python3",  # per cell: the gradient field compiles ~2 min
+        NotebookClient(nb, timeout=1500, kernel_name="python3",  # per cell (a hang guard): the gradient field compiles 2-6 min
                        resources={"metadata": {"path": str(tmp_path_factory.mktemp("nb"))}}).execute()
     finally:
         mp.undo()

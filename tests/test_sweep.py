@@ -231,7 +231,7 @@ def test_baseline_equals_the_planners_baseline(res_open, cfg, planner):
 
 def test_sharded_sweep_equals_unsharded(res, sharded_run):
     proc, out = sharded_run
-    stdout, stderr = proc.communicate(timeout=240)
+    stdout, stderr = proc.communicate(timeout=900)  # a hang guard: a slow VM compiles for minutes
     assert proc.returncode == 0, stderr[-3000:]
     got = np.load(out)
     assert int(got["devices"]) == 2 and int(got["out_devices"]) == 2
