@@ -142,3 +142,41 @@ def test_run_reports_bad_input(tmp_path):
     assert parse(["run", "x", "--robot", url, "--command-mode", "velocity"]).command_mode == "velocity"
     with pytest.raises(SystemExit):
         parse(["run", "x", "--robot", url, "--command-mode", "moveto"])
+
+
+def test_the_bag_waits_for_rest_at_most_its_timeout_and_warns(caplog):
+    """`run` records /odom after the stop until the robot is at rest, but never waits for ever."""
+    from legibot_jax.stack.bus import Bus
+    from legibot_jax.stack.messages import Odom
+
+    class Clock:  # simulated seconds: sleep advances now()
+        t = 0.0
+
+        def now(self):
+            return self.t
+
+        def sleep(self, dt):
+            self.t += dt
+
+    class Drive:  # a base that brakes at 0.5 m/s² from 0.3 m/s, or never (stuck rolling)
+        url = "tcp://fake:9559"
+
+        def __init__(self, clock, brakes):
+            self.clock, self.brakes = clock, brakes
+
+        def odom(self):
+            v = max(0.0, 0.3 - 0.5 * self.clock.now()) if self.brakes else 0.3
+            return Odom(self.clock.now(), np.zeros(2), 0.0, np.array([v, 0.0]), 0.0)
+
+    for brakes in (True, False):
+        clock, bus, seen = Clock(), Bus(), []
+        bus.subscribe("/odom", seen.append)
+        caplog.clear()
+        at_rest = commands._odom_until_rest(Drive(clock, brakes), bus, clock, period=0.1, timeout=3.0)
+        assert at_rest is brakes
+        assert seen and all(b.stamp > a.stamp for a, b in zip(seen, seen[1:]))  # one /odom per read, in order
+        if brakes:  # stopped at the first read at rest (0.6 s), not at the timeout
+            assert seen[-1].stamp == pytest.approx(0.6) and seen[-1].vel_world[0] == 0.0
+            assert "still moving" not in caplog.text
+        else:
+            assert seen[-1].stamp == pytest.approx(3.0, abs=0.11) and "still moving 3.0 s after the stop" in caplog.text
