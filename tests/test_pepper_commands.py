@@ -168,6 +168,20 @@ def test_the_bag_waits_for_rest_at_most_its_timeout_and_warns(caplog):
             v = max(0.0, 0.3 - 0.5 * self.clock.now()) if self.brakes else 0.3
             return Odom(self.clock.now(), np.zeros(2), 0.0, np.array([v, 0.0]), 0.0)
 
+    class Lost(Drive):  # the link drops after three reads: the first two fresh, then the last one repeated
+        n = 0
+
+        def odom(self):
+            self.n += 1
+            if self.n > 3:
+                raise commands.PepperConnectionError(self.url, "link lost")
+            return Odom(min(self.n, 2) * 1.0, np.zeros(2), 0.0, np.array([0.3, 0.0]), 0.0)
+
+    clock, bus, seen = Clock(), Bus(), []
+    bus.subscribe("/odom", seen.append)
+    assert commands._odom_until_rest(Lost(clock, False), bus, clock) is False
+    assert [o.stamp for o in seen] == [1.0, 2.0] and "link lost" in caplog.text  # no repeated pose; no raise
+
     for brakes in (True, False):
         clock, bus, seen = Clock(), Bus(), []
         bus.subscribe("/odom", seen.append)

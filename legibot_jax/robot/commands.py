@@ -105,12 +105,20 @@ def _odom_until_rest(drive: PepperDrive, bus: Bus, clock, period: float = 0.1, t
         still: Speed below which the robot counts as at rest, m/s and rad/s.
 
     Returns:
-        Whether the robot was seen at rest.
+        Whether the robot was seen at rest. A link lost meanwhile ends the wait (False, logged); the run's
+        bag is kept. While the link is down the drive repeats its last odometry, which is not published again.
     """
     t_end = clock.now() + timeout
+    last = None
     while True:
-        odom = drive.odom()
-        bus.publish("/odom", odom)
+        try:
+            odom = drive.odom()
+        except PepperConnectionError as e:
+            log.warning("after the stop: %s", e)
+            return False
+        if last is None or odom.stamp != last:
+            bus.publish("/odom", odom)
+            last = odom.stamp
         if math.hypot(*odom.vel_world) < still and abs(odom.omega) < still:
             return True
         if clock.now() >= t_end:
