@@ -13,6 +13,8 @@ Run ``python benchmarks/bench_planner.py``; it prints a markdown table. ``run()`
   restaurant-s1, interleaved round by round in one process; toy-two-goals; 0/25/100/400 wall segments
   (baked grid: flat); one isolated Adam iteration of each kind of lane, core v3 against the default
   (:func:`step_rows`); the trace / lower / compile split.
+* **split rows** (:func:`split_rows`, ``--split-only``) — a warm replan's fixed work against one warm
+  iteration, from ``warm_iters`` = 1 and 20 run in alternated blocks.
 """
 
 from __future__ import annotations
@@ -338,9 +340,47 @@ def cold_rows() -> list[dict]:
     return rows
 
 
+def split_rows(names=("restaurant-s1-target0", "toy-two-goals"), rounds: int = 6, block: int = 50) -> list[dict]:
+    """A warm replan's fixed work against its iterations: ``warm_iters`` = 1 and 20, in blocks.
+
+    Each planner runs ``block`` warm replans in a row (the first 10 dropped), the two alternate block by block
+    ``rounds`` times, and the medians of the block medians give t(1) and t(20). Then one iteration (task and
+    legible lanes) costs (t(20) − t(1)) / 19 and the fixed work (straight lines, starts, shifts, the final
+    evaluations, the exact breakdown, clearances, dispatch) t(1) minus one iteration. Blocks, not call-by-call
+    interleaving: switching programs on every call leaves each call's caches cold and inflates the fixed part.
+    """
+    rows = []
+    for name in names:
+        scn = lj.load_scenario(name)
+        runs = {}
+        for k in (1, 20):
+            p = lj.LegibilityPlanner(scn.config.replace(warm_iters=k))
+            prev = jax.block_until_ready(p.plan(scn.scene, scn.weights))
+            sc = scn.scene._replace(robot_vel=(prev.path[1] - prev.path[0]) / p.config.dt)
+            runs[k] = [p, sc, prev, []]
+        for _ in range(rounds):
+            for r in runs.values():
+                p, sc, _, meds = r
+                ts = []
+                for _ in range(block):
+                    t0 = time.perf_counter()
+                    r[2] = jax.block_until_ready(p.plan(sc, scn.weights, warm_start=r[2], elapsed=0.2))
+                    ts.append(time.perf_counter() - t0)
+                meds.append(np.median(ts[10:]) * 1e3)
+        t1, t20 = (float(np.median(runs[k][3])) for k in (1, 20))
+        it = (t20 - t1) / 19
+        rows.append({"benchmark": f"warm replan split, {name}: fixed work", "value": t1 - it, "unit": "ms",
+                     "note": f"{100 * (t1 - it) / t20:.0f} % of the default's {t20:.2f} ms (20 warm iterations); "
+                             f"t(1) = {t1:.3f} ms, block medians of {block}, {rounds} rounds alternated"})
+        rows.append({"benchmark": f"warm replan split, {name}: one warm iteration (task + legible lanes)",
+                     "value": it * 1e3, "unit": "µs", "note": "(t(20) − t(1)) / 19"})
+    return rows
+
+
 def run(quick: bool = False) -> list[dict]:
     dev = jax.devices()[0].device_kind
     rows = goals_rows(quick)
+    rows += split_rows(rounds=3 if quick else 6)
     rows += cold_rows()
     scn = lj.load_scenario("restaurant-s1-target0")
     for w in (20, 40):
@@ -369,5 +409,9 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--goals-only", action="store_true", help="only issue 11's goals rows")
     ap.add_argument("--quick", action="store_true", help="fewer rounds and variants")
+    ap.add_argument("--split-only", action="store_true", help="only the fixed-work / per-iteration split")
     a = ap.parse_args()
-    print(markdown(goals_rows(a.quick) + cold_rows() if a.goals_only else run(a.quick)))
+    if a.split_only:
+        print(markdown(split_rows(rounds=3 if a.quick else 6)))
+    else:
+        print(markdown(goals_rows(a.quick) + cold_rows() if a.goals_only else run(a.quick)))
