@@ -343,7 +343,7 @@ def cold_rows() -> list[dict]:
 def split_rows(names=("restaurant-s1-target0", "toy-two-goals"), rounds: int = 6, block: int = 50) -> list[dict]:
     """A warm replan's fixed work against its iterations: ``warm_iters`` = 1 and 20, in blocks.
 
-    Each planner runs ``block`` warm replans in a row (the first 10 dropped), the two alternate block by block
+    Each planner runs ``block`` warm replans in a row (:func:`_latency`), the two alternate block by block
     ``rounds`` times, and the medians of the block medians give t(1) and t(20). Then one iteration (task and
     legible lanes) costs (t(20) − t(1)) / 19 and the fixed work (straight lines, starts, shifts, the final
     evaluations, the exact breakdown, clearances, dispatch) t(1) minus one iteration. Blocks, not call-by-call
@@ -352,22 +352,12 @@ def split_rows(names=("restaurant-s1-target0", "toy-two-goals"), rounds: int = 6
     rows = []
     for name in names:
         scn = lj.load_scenario(name)
-        runs = {}
-        for k in (1, 20):
-            p = lj.LegibilityPlanner(scn.config.replace(warm_iters=k))
-            prev = jax.block_until_ready(p.plan(scn.scene, scn.weights))
-            sc = scn.scene._replace(robot_vel=(prev.path[1] - prev.path[0]) / p.config.dt)
-            runs[k] = [p, sc, prev, []]
+        planners = {k: lj.LegibilityPlanner(scn.config.replace(warm_iters=k)) for k in (1, 20)}
+        meds = {k: [] for k in planners}
         for _ in range(rounds):
-            for r in runs.values():
-                p, sc, _, meds = r
-                ts = []
-                for _ in range(block):
-                    t0 = time.perf_counter()
-                    r[2] = jax.block_until_ready(p.plan(sc, scn.weights, warm_start=r[2], elapsed=0.2))
-                    ts.append(time.perf_counter() - t0)
-                meds.append(np.median(ts[10:]) * 1e3)
-        t1, t20 = (float(np.median(runs[k][3])) for k in (1, 20))
+            for k, p in planners.items():
+                meds[k].append(_latency(p, scn.scene, scn.weights, n=block)[0])
+        t1, t20 = (float(np.median(meds[k])) for k in (1, 20))
         it = (t20 - t1) / 19
         rows.append({"benchmark": f"warm replan split, {name}: fixed work", "value": t1 - it, "unit": "ms",
                      "note": f"{100 * (t1 - it) / t20:.0f} % of the default's {t20:.2f} ms (20 warm iterations); "
