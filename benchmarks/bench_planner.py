@@ -15,6 +15,8 @@ Run ``python benchmarks/bench_planner.py``; it prints a markdown table. ``run()`
   (:func:`step_rows`); the trace / lower / compile split.
 * **split rows** (:func:`split_rows`, ``--split-only``) — a warm replan's fixed work against one warm
   iteration, from ``warm_iters`` = 1 and 20 run in alternated blocks.
+* **XLA rows** (:func:`xla_rows`, ``--xla-only``) — first plan, backend compile and warm replan with and
+  without XLA:CPU options, in fresh alternated processes.
 """
 
 from __future__ import annotations
@@ -367,11 +369,70 @@ def split_rows(names=("restaurant-s1-target0", "toy-two-goals"), rounds: int = 6
     return rows
 
 
+XLA_PROBE = r"""
+import time, os
+t0 = time.perf_counter()
+import jax
+from jax import monitoring
+compile_s = []
+monitoring.register_event_duration_secs_listener(
+    lambda name, d, **kw: compile_s.append(d) if name.endswith("backend_compile_duration") else None)
+import legibot_jax as lj
+scn = lj.load_scenario("restaurant-s1-target0")
+p = lj.LegibilityPlanner(scn.config)
+t1 = time.perf_counter()
+prev = jax.block_until_ready(p.plan(scn.scene, scn.weights))
+t2 = time.perf_counter()
+scene = scn.scene._replace(robot_vel=(prev.path[1] - prev.path[0]) / p.config.dt)
+ts = []
+for _ in range(200):
+    a = time.perf_counter()
+    prev = jax.block_until_ready(p.plan(scene, scn.weights, warm_start=prev, elapsed=0.2))
+    ts.append(time.perf_counter() - a)
+ts.sort()
+print(t2 - t1, sum(compile_s), ts[len(ts) // 2])
+"""
+
+#: XLA:CPU options measured by :func:`xla_rows` (README "Benchmarks"): none is the default.
+XLA_OPTIONS = ("--xla_cpu_use_fusion_emitters=false",)
+
+
+def xla_rows(options=XLA_OPTIONS, rounds: int = 3) -> list[dict]:
+    """First plan, its backend compile and the warm replan with and without each XLA:CPU option.
+
+    Each option runs in fresh processes (``XLA_FLAGS`` is read when the backend starts), cache off,
+    alternated with the default ``rounds`` times on restaurant-s1-target0; medians of the rounds, and the
+    warm replan is the median of 200 in each process. An option the installed jaxlib does not know aborts
+    its process; its row then says so.
+    """
+    runs = {o: [] for o in ("",) + tuple(options)}
+    for _ in range(rounds):
+        for o in runs:
+            flags = (os.environ.get("XLA_FLAGS", "") + " " + o).strip()
+            env = dict(os.environ, LEGIBOT_JAX_CACHE="off", XLA_FLAGS=flags)
+            out = subprocess.run([sys.executable, "-c", XLA_PROBE], env=env, capture_output=True, text=True)
+            runs[o].append(tuple(map(float, out.stdout.split())) if out.returncode == 0 else None)
+    rows = []
+    for o, rs in runs.items():
+        ok = [r for r in rs if r is not None]
+        name = o or "XLA's defaults"
+        if not ok:
+            rows.append({"benchmark": f"XLA option {name}", "value": float("nan"), "unit": "s",
+                         "note": "the process failed (an option this jaxlib does not know aborts it)"})
+            continue
+        first, comp, warm = (float(np.median([r[i] for r in ok])) for i in range(3))
+        rows.append({"benchmark": f"first plan, {name}", "value": first, "unit": "s",
+                     "note": f"backend compile {comp:.2f} s; warm replan median {warm * 1e3:.2f} ms; "
+                             f"{len(ok)} fresh processes, alternated, cache off"})
+    return rows
+
+
 def run(quick: bool = False) -> list[dict]:
     dev = jax.devices()[0].device_kind
     rows = goals_rows(quick)
     rows += split_rows(rounds=3 if quick else 6)
     rows += cold_rows()
+    rows += xla_rows(rounds=2 if quick else 3)
     scn = lj.load_scenario("restaurant-s1-target0")
     for w in (20, 40):
         cfg = scn.config.replace(horizon=w)
@@ -400,8 +461,11 @@ if __name__ == "__main__":
     ap.add_argument("--goals-only", action="store_true", help="only issue 11's goals rows")
     ap.add_argument("--quick", action="store_true", help="fewer rounds and variants")
     ap.add_argument("--split-only", action="store_true", help="only the fixed-work / per-iteration split")
+    ap.add_argument("--xla-only", action="store_true", help="only the XLA:CPU options (fresh processes)")
     a = ap.parse_args()
-    if a.split_only:
+    if a.xla_only:
+        print(markdown(xla_rows(rounds=2 if a.quick else 3)))
+    elif a.split_only:
         print(markdown(split_rows(rounds=3 if a.quick else 6)))
     else:
         print(markdown(goals_rows(a.quick) + cold_rows() if a.goals_only else run(a.quick)))
