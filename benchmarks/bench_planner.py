@@ -370,8 +370,7 @@ def split_rows(names=("restaurant-s1-target0", "toy-two-goals"), rounds: int = 6
 
 
 XLA_PROBE = r"""
-import time, os
-t0 = time.perf_counter()
+import time
 import jax
 from jax import monitoring
 compile_s = []
