@@ -370,26 +370,20 @@ def split_rows(names=("restaurant-s1-target0", "toy-two-goals"), rounds: int = 6
 
 
 XLA_PROBE = r"""
-import time
+import sys, time
 import jax
 from jax import monitoring
 compile_s = []
 monitoring.register_event_duration_secs_listener(
     lambda name, d, **kw: compile_s.append(d) if name.endswith("backend_compile_duration") else None)
-import legibot_jax as lj
+sys.path.insert(0, BENCH_DIR)
+from bench_planner import _latency, lj
 scn = lj.load_scenario("restaurant-s1-target0")
 p = lj.LegibilityPlanner(scn.config)
 t1 = time.perf_counter()
-prev = jax.block_until_ready(p.plan(scn.scene, scn.weights))
+jax.block_until_ready(p.plan(scn.scene, scn.weights))
 t2 = time.perf_counter()
-scene = scn.scene._replace(robot_vel=(prev.path[1] - prev.path[0]) / p.config.dt)
-ts = []
-for _ in range(200):
-    a = time.perf_counter()
-    prev = jax.block_until_ready(p.plan(scene, scn.weights, warm_start=prev, elapsed=0.2))
-    ts.append(time.perf_counter() - a)
-ts.sort()
-print(t2 - t1, sum(compile_s), ts[len(ts) // 2])
+print(t2 - t1, sum(compile_s), _latency(p, scn.scene, scn.weights, n=200)[0] / 1e3)
 """
 
 #: XLA:CPU options measured by :func:`xla_rows` (README "Benchmarks"): none is the default.
@@ -409,7 +403,8 @@ def xla_rows(options=XLA_OPTIONS, rounds: int = 3) -> list[dict]:
         for o in runs:
             flags = (os.environ.get("XLA_FLAGS", "") + " " + o).strip()
             env = dict(os.environ, LEGIBOT_JAX_CACHE="off", XLA_FLAGS=flags)
-            out = subprocess.run([sys.executable, "-c", XLA_PROBE], env=env, capture_output=True, text=True)
+            code = XLA_PROBE.replace("BENCH_DIR", repr(os.path.dirname(os.path.abspath(__file__))))
+            out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
             runs[o].append(tuple(map(float, out.stdout.split())) if out.returncode == 0 else None)
     rows = []
     for o, rs in runs.items():
