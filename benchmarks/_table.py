@@ -1,4 +1,18 @@
-"""The one markdown-table formatter the benchmark scripts share."""
+"""What the benchmark scripts share: the markdown-table formatter and the ``--planner FIELD=VALUE`` parser."""
+
+
+def planner_overrides(pairs: list[str]) -> dict:
+    """``["FIELD=VALUE", …]`` → ``{FIELD: VALUE}``, each value an int, else a float, else the word."""
+    out = {}
+    for kv in pairs:
+        k, _, v = kv.partition("=")
+        for kind in (int, float, str):
+            try:
+                out[k] = kind(v)
+                break
+            except ValueError:
+                continue
+    return out
 
 
 def markdown(rows: list[dict]) -> str:

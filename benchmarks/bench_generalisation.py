@@ -380,14 +380,9 @@ def main(argv=None) -> int:
                                  ("belief_scale", args.scale), ("belief_cap", args.enough),
                                  ("unseen_h", args.unseen_h), ("warm_iters", args.warm_iters),
                                  ("warm_learning_rate", args.warm_lr)) if v is not None}
-    for kv in args.planner:
-        k, _, v = kv.partition("=")
-        for kind in (int, float, str):
-            try:
-                form_kw[k] = kind(v)
-                break
-            except ValueError:
-                continue
+    from _table import planner_overrides
+
+    form_kw.update(planner_overrides(args.planner))
     from legibot_jax.scenario import restaurant_scenarios  # the paper's four (imported here, like the others)
 
     keys = [] if args.no_paper else list(restaurant_scenarios())

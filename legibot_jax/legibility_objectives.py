@@ -156,6 +156,10 @@ def goal_belief(q: jax.Array, scene, beta: float = 1.0) -> jax.Array:
     return e / jnp.sum(e, axis=0)
 
 
+#: Width of the belief form's budget fade (``PlannerConfig.belief_budget``), as a fraction of the route.
+BUDGET_FADE = 0.05
+
+
 def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False, *, beta: float = 1.0) -> jax.Array:
     r"""C_Sim as the FOV-gated observer's belief: what each step leaves unread (``sim_form = "belief"``).
 
@@ -172,6 +176,10 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
     more than staying out of it. It depends only on positions; no h is needed (the belief saturates by
     itself). Once the observer gives G* the probability c the step costs nothing more, so the robot stops
     paying path length for legibility it no longer needs.
+
+    With ``config.belief_budget = ε`` the whole term is multiplied by :math:`s_b = \mathrm{smoothstep}((ε - δ) /
+    0.05)`, δ the delivery's detour so far (``scene.detour``): 1 up to δ = ε − 0.05, 0 from δ = ε on, so the
+    robot stops paying path for legibility once the delivery has spent its budget. s_b is a constant of the plan.
 
     Every step counts the same: the form ignores ``weights.sim_early``. Its steps are shortfalls, so
     weighting the early ones more (:func:`~legibot_jax.cost_primitives.early_weights`) makes a plan that
@@ -212,4 +220,8 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
         v_all = all_visibility(q, scene, config.vis_sharpness, exact)  # (O, T)
         step = step + jnp.sum(jnp.where(others[:, None], v_all * wrong, 0.0), axis=0) / jnp.maximum(jnp.sum(others), 1)
     gate = cp.travel_gate(q, scene, exact)
-    return config.belief_scale * cp.walker_gate(scene, ctx.expected[scene.target], config) * jnp.sum(gate * step)
+    scale = config.belief_scale
+    if config.belief_budget is not None:  # s_b: fade out as the delivery's detour reaches its budget
+        x = jnp.clip((config.belief_budget - scene.detour) / BUDGET_FADE, 0.0, 1.0)
+        scale = scale * x * x * (3.0 - 2.0 * x)
+    return scale * cp.walker_gate(scene, ctx.expected[scene.target], config) * jnp.sum(gate * step)

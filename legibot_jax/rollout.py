@@ -135,6 +135,9 @@ class RolloutConfig:
     def __post_init__(self):
         if not isinstance(self.planner, PlannerConfig):
             raise InputError("rollout.planner", "a PlannerConfig", type(self.planner).__name__)
+        if self.planner.belief_budget is not None:
+            raise InputError("planner.belief_budget", "None in a JAX rollout (it does not track the delivery's "
+                             "detour; `legibot simulate --engine python` does)", self.planner.belief_budget)
         for name in ("control_rate", "replan_rate", "hold_time", "person_radius", "body_radius"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < math.inf):

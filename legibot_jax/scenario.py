@@ -432,7 +432,7 @@ def bake_static_grid(shape: tuple[int, int], resolution: float, circles, segment
 def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw: float = 0.0,
                robot_vel=(0.0, 0.0), observers=None, target_observer: int = -1, circles=None,
                circle_vel=None, static_circles=None, segments=None, grid=None, robot_radius: float = 0.3,
-               arrive_distance: float = 1.0, origin_xy=None) -> Scene:
+               arrive_distance: float = 1.0, origin_xy=None, detour: float = 0.0) -> Scene:
     """Build a padded :class:`Scene` from plain arrays, checking capacities and values.
 
     Static obstacles (``static_circles``, ``segments`` and the map ``grid``) are baked into one
@@ -457,6 +457,7 @@ def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw
         robot_radius: m.
         arrive_distance: m.
         origin_xy: ``(2,)`` where the current delivery began; None is ``robot_xy``.
+        detour: The delivery's detour so far, a fraction of its shortest route (:attr:`Scene.detour`).
 
     Raises:
         InputError / CapacityError naming the field; ``planner.grid_resolution`` for a grid too coarse
@@ -494,7 +495,8 @@ def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw
     rxy = np.asarray(robot_xy, np.float32).reshape(2)
     rv = np.asarray(robot_vel, np.float32).reshape(2)
     oxy = rxy if origin_xy is None else np.asarray(origin_xy, np.float32).reshape(2)
-    for name, val in (("robot.xy", rxy), ("robot.vel", rv), ("origin_xy", oxy), ("robot.yaw", np.float32(robot_yaw)),
+    for name, val in (("robot.xy", rxy), ("robot.vel", rv), ("origin_xy", oxy), ("detour", np.float32(detour)),
+                      ("robot.yaw", np.float32(robot_yaw)),
                       ("robot.radius", np.float32(robot_radius)), ("robot.arrive_distance", np.float32(arrive_distance))):
         if not np.all(np.isfinite(val)):
             raise InputError(name, "finite numbers", np.asarray(val).tolist())
@@ -529,7 +531,8 @@ def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw
     # every array below is make_scene's own (the caller's may be updated in place while the transfer runs)
     small = (g, gm, np.int32(target), o, om, np.int32(target_observer), c, cv, cm,
              np.array(origin, np.float32).reshape(2), np.float32(res), np.bool_(enabled), rxy.copy(),
-             np.float32(robot_yaw), rv.copy(), np.float32(robot_radius), np.float32(arrive_distance), oxy.copy())
+             np.float32(robot_yaw), rv.copy(), np.float32(robot_radius), np.float32(arrive_distance), oxy.copy(),
+             np.float32(detour))
     d = _to_device(small)
     return Scene(*d[:9], _device_grid(sdf), *d[9:])
 

@@ -56,6 +56,10 @@ class Scene(NamedTuple):
         arrive_distance: ``()`` m; arrival is ``d(q, G*) ≤ arrive_distance``.
         origin_xy: ``(2,)`` where the robot was when the current delivery began (its target was set):
             the observer judges intent from there (C_Sim's confidence gate).
+        detour: ``()`` how far the current delivery is over its shortest route, as a fraction:
+            (distance driven since ``origin_xy`` + geodesic distance still to go to G*) / geodesic distance
+            from ``origin_xy`` − 1 (the planner node tracks it; 0 where nobody does). The belief form's
+            budget (``PlannerConfig.belief_budget``) reads it.
     """
 
     goals: jax.Array
@@ -77,6 +81,7 @@ class Scene(NamedTuple):
     robot_radius: jax.Array
     arrive_distance: jax.Array
     origin_xy: jax.Array
+    detour: jax.Array
 
 
 class _FieldsDescriptor:
@@ -295,6 +300,11 @@ class PlannerConfig:
         belief_scale: κ of the "belief" form: the cost of a step that leaves the observer no belief in G*.
         belief_cap: c of the "belief" form, in (0, 1]: a step costs only the shortfall of P(G*) below c
             (1: no cap).
+        belief_budget: ε of the "belief" form's detour budget, or None (default: no budget). The form's
+            weight fades (smoothstep) from full at a detour of ε − 0.05 to 0 at ε, where the detour is the
+            scene's :attr:`Scene.detour`: (distance driven since the delivery began + geodesic distance still
+            to go) / geodesic distance from the origin − 1, which the planner node tracks. Legibility then
+            stops spending path once the delivery has spent its budget.
         max_goals: Goal capacity G.
         max_observers: Observer capacity O.
         max_circles: Circle capacity C: moving people (static circles go to the grid).
@@ -330,6 +340,7 @@ class PlannerConfig:
     observers: str = "target"
     belief_scale: float = 4.0
     belief_cap: float = 0.6
+    belief_budget: float | None = None
     max_goals: int = 4
     max_observers: int = 4
     max_circles: int = 16
@@ -387,6 +398,12 @@ class PlannerConfig:
         if (not isinstance(self.belief_cap, (int, float)) or isinstance(self.belief_cap, bool)
                 or not 0 < self.belief_cap <= 1):
             raise InputError("planner.belief_cap", "a number in (0, 1]", self.belief_cap)
+        b = self.belief_budget
+        if b is not None:
+            if isinstance(b, bool) or not isinstance(b, (int, float)) or not 0 < b <= 10:
+                raise InputError("planner.belief_budget", "None or a number in (0, 10] (a fraction of the route)", b)
+            if self.sim_form != "belief":
+                raise InputError("planner.belief_budget", 'None unless planner.sim_form = "belief"', b)
         check_kinematics(self.kinematics)
         gs = tuple(self.grid_shape)
         if len(gs) != 2 or not all(isinstance(g, int) and g >= 1 for g in gs):

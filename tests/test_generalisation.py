@@ -401,3 +401,67 @@ def test_unseen_h_start_prices_unseen_motion_without_steering_it():
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-3, atol=1e-4)
     with pytest.raises(InputError, match="planner.unseen_h"):
         base.replace(unseen_h="goal")
+
+
+def test_belief_budget_is_checked_and_the_rollout_refuses_it():
+    with pytest.raises(InputError, match="planner.belief_budget"):
+        lj.PlannerConfig(belief_budget=0.18)  # the default form has no budget
+    for bad in (0.0, -0.1, 11.0, True, "0.2"):
+        with pytest.raises(InputError, match="planner.belief_budget"):
+            lj.PlannerConfig(sim_form="belief", belief_budget=bad)
+    from legibot_jax.rollout import RolloutConfig
+
+    with pytest.raises(InputError, match="planner.belief_budget"):
+        RolloutConfig(lj.PlannerConfig(sim_form="belief", belief_budget=0.18))
+
+
+def test_the_belief_budget_fades_the_form_as_the_delivery_spends_it():
+    w = lj.make_weights()
+    cfg, scene = _two_tables(sim_form="belief")
+    path = _toward(scene, cfg, 1)  # toward the wrong table: a shortfall at every step
+    ctx = _ctx(scene, cfg)
+    free = float(belief_sim(path, scene, w, ctx, cfg))
+    assert free > 0.1
+    cfg_b = cfg.replace(belief_budget=0.18)
+    at = lambda d: float(belief_sim(path, scene._replace(detour=jnp.float32(d)), w, ctx, cfg_b))  # noqa: E731
+    assert at(0.0) == pytest.approx(free) and at(0.13) == pytest.approx(free)  # full weight up to ε − 0.05
+    assert free > at(0.15) > at(0.17) > 0.0  # then a smooth fade
+    assert at(0.18) == 0.0 and at(0.5) == 0.0  # and nothing once the budget is spent
+
+
+def test_the_planner_node_tracks_the_deliverys_detour():
+    from legibot_jax.stack.bus import Bus
+    from legibot_jax.stack.nodes import PlannerNode
+
+    scn = _walled_scene()  # G* = A behind the wall: the shortest route goes round its end at x = 1.5
+    scn = dataclasses.replace(scn, planner={"sim_form": "belief", "belief_budget": 0.18})
+    node = PlannerNode(scn, Bus(), lj.LegibilityPlanner(scn.config), scn.weights)
+    node.origin, node.driven = np.zeros(2), 0.0
+    assert node.detour(np.zeros(2)) == pytest.approx(0.0, abs=1e-9)
+    route = GeodesicField(scn)(np.zeros((1, 2)))[0, 0] - scn.robot.arrive_distance
+    # on the way round the wall's end: as much driven as the route still left gives no detour ...
+    corner = np.array([1.8, 1.5])
+    node.driven = float(np.linalg.norm(corner))
+    assert node.detour(corner) == pytest.approx(0.0, abs=0.04)
+    # ... while 2 m driven to the far side, away from the wall's end, is mostly detour
+    away = np.array([-2.0, 0.0])
+    node.driven = 2.0
+    expect = (2.0 + GeodesicField(scn)(away[None])[0, 0] - scn.robot.arrive_distance) / route - 1.0
+    assert node.detour(away) == pytest.approx(expect, rel=1e-6) and expect > 0.5
+
+
+def test_the_belief_budget_bounds_the_path_where_no_route_within_it_is_more_legible():
+    """random-s1000-042: no path within +15 % reads better than the baseline's, and the belief form drove
+    1.8 × the baseline's path chasing a shortfall it could not remove (README, "Generalisation")."""
+    from legibot_jax.sim import simulate
+
+    scn = random_restaurant(1000, 42)
+    length = {}
+    for budget in (None, 0.18):
+        planner = {**scn.planner, "sim_form": "belief", "belief_budget": budget, "grid_shape": (401, 401)}
+        run = simulate(dataclasses.replace(scn, planner=planner), "legible", deadline=float("inf"))
+        assert run.reached and run.collisions == 0, budget
+        length[budget] = run.path_length
+    route = GeodesicField(scn)(scn.robot.xy[None])[0, scn.target_index] - scn.robot.arrive_distance
+    assert length[None] > 1.5 * route  # the form alone spends far beyond any budget ...
+    assert length[0.18] < 0.8 * length[None] and length[0.18] < 1.4 * route  # ... and with one it stops

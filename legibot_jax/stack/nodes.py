@@ -13,6 +13,7 @@ import numpy as np
 from legibot_jax.optimize import baseline_weights
 from legibot_jax.planner import LegibilityPlanner, plan_to_numpy
 from legibot_jax.control.controller import TrajectoryController
+from legibot_jax.geodesic import geodesic_field
 from legibot_jax.scenario import Scenario, make_scene
 from legibot_jax.errors import CapacityError
 from legibot_jax.stack.bus import Bus
@@ -106,7 +107,8 @@ class PlannerNode:
     moving people from ``/humans`` as circles predicted at their velocity, O*
     from ``/observer`` (with ``planner.observers = "all"`` also every other seated person on
     ``/humans``, with their head heading and O*'s FOV), and the robot state from ``/odom``. A ``/target``
-    message switches G*. Weights and target changes never recompile.
+    message switches G*. Weights and target changes never recompile. With ``planner.belief_budget`` the
+    scene also carries the delivery's detour so far (:meth:`detour`).
 
     Args:
         scenario: Static map and goals.
@@ -141,6 +143,7 @@ class PlannerNode:
                                 "(the planner's circle capacity; raise planner.max_circles)", n_people)
         self.target = scenario.target_index
         self.origin: np.ndarray | None = None  # where the current delivery began (set on the first scene)
+        self.driven = 0.0  # distance driven since then, m (sampled at every scene)
         self.prev: Plan | None = None
         self.prev_t = 0.0
         self.log: list[dict] = []
@@ -192,14 +195,38 @@ class PlannerNode:
             t_obs = 0
         else:
             observers, t_obs = None, -1
+        xy = np.array(odom.xy, float)  # this scene's own copy
         if self.origin is None:
-            self.origin = np.array(odom.xy, float)
+            self.origin, self.driven, self._last_xy = xy, 0.0, xy
+        self.driven += float(np.linalg.norm(xy - self._last_xy))
+        self._last_xy = xy
+        detour = self.detour(xy) if cfg.belief_budget is not None else 0.0
         return make_scene(cfg, goals=np.array([g.xy for g in scn.goals]), target=self.target,
                           observers=observers, target_observer=t_obs, circles=circles,
                           circle_vel=cvel, static_circles=static, segments=segments, grid=grid,
                           robot_xy=odom.xy, robot_yaw=odom.yaw, robot_vel=odom.vel_world,
                           robot_radius=scn.robot.radius, arrive_distance=scn.robot.arrive_distance,
-                          origin_xy=self.origin)
+                          origin_xy=self.origin, detour=detour)
+
+    def detour(self, xy) -> float:
+        r"""The current delivery's detour so far (:attr:`legibot_jax.types.Scene.detour`).
+
+        .. math:: \frac{D + V(q) - d_{arrive}}{V(S) - d_{arrive}} - 1
+
+        with D the distance driven since the delivery's origin S (sampled at every scene), q the robot's
+        position and V the geodesic distance to G* around the scenario's static obstacles
+        (:func:`legibot_jax.geodesic.geodesic_field`, which ends at the table's centre; the arrival radius
+        is taken off).
+
+        Args:
+            xy: ``(2,)`` the robot's position, m.
+
+        Returns:
+            A fraction (0 on the shortest route).
+        """
+        v = geodesic_field(self.scenario)(np.stack([self.origin, np.asarray(xy, float)]))[:, self.target]
+        v = np.maximum(v - self.scenario.robot.arrive_distance, 0.0)
+        return (self.driven + float(v[1])) / max(float(v[0]), 1e-6) - 1.0
 
     def tick(self, t: float) -> None:
         scene = self.scene_at(t)
