@@ -61,20 +61,84 @@ def resolve_devices(devices=None) -> list:
     return devs
 
 
-def shard_batch(f: Callable, devices: tuple = ()) -> Callable:
+#: Which leaves of each argument of a batched function carry the batch axis: one ``(treedef, flags)`` per
+#: argument, ``flags`` a tuple of one bool per flattened leaf (:func:`shared_leaves`). None: every leaf does.
+Sharing = tuple
+
+
+def _axes(sharing: Sharing, batched, shared) -> tuple:
+    """Per argument, its pytree with ``batched`` at every batched leaf and ``shared`` at every shared one."""
+    return tuple(jax.tree_util.tree_unflatten(td, [batched if b else shared for b in flags]) for td, flags in sharing)
+
+
+def shard_batch(f: Callable, devices: tuple = (), sharing: Sharing | None = None) -> Callable:
     """``jit(f)`` for a batched ``f(a, b)``; with several devices, its batch axis split by ``shard_map``.
 
     The mesh is ``Mesh(devices, ("batch",))`` and every argument and output is split along its leading
     axis, whose length ``B`` must then be a multiple of the device count (each device gets ``B / D`` items).
     The sweep's planner and the closed-loop rollouts (:mod:`legibot_jax.rollout`) share this.
+
+    Args:
+        f: The batched function.
+        devices: The devices to split over; one or none: no split.
+        sharing: Which leaves carry the batch axis (:data:`Sharing`); the others are replicated on
+            every device. None: all of them.
     """
     if len(devices) <= 1:
         return jax.jit(f)
     from jax.sharding import Mesh, PartitionSpec as P
 
     mesh = Mesh(np.array(devices), ("batch",))
-    return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=(P("batch"), P("batch")), out_specs=P("batch"),
-                                 check_vma=False))
+    in_specs = (P("batch"), P("batch")) if sharing is None else _axes(sharing, P("batch"), P())
+    return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=P("batch"), check_vma=False))
+
+
+def shared_leaves(items: list) -> tuple:
+    r"""Which leaves of a list of equally shaped pytrees differ between the items.
+
+    A leaf that is the same array in every item (the same object, or equal shape, dtype and values) is
+    *shared*: a batch passes it once, without a batch axis, and ``vmap`` leaves everything computed from
+    shared leaves alone unbatched. In a λ sweep of one scene that is the scene (its distance grid is
+    ≈ 0.7 MB) and the task weights, so the expected paths ξ̃^G (which depend on neither λ) are solved once
+    per batch instead of once per grid point.
+
+    Args:
+        items: N pytrees with the same structure.
+
+    Returns:
+        ``(treedef, flags)``: ``flags[i]`` is True where leaf i differs between some two items.
+    """
+    flat = [jax.tree_util.tree_flatten(t) for t in items]
+    td = flat[0][1]
+    first = flat[0][0]
+    flags = []
+    for i, x0 in enumerate(first):
+        a0 = np.asarray(x0)
+        same = all(leaves[i] is x0 or _equal(a0, np.asarray(leaves[i])) for leaves, _ in flat[1:])
+        flags.append(not same)
+    return td, tuple(flags)
+
+
+def _equal(a: np.ndarray, b: np.ndarray) -> bool:
+    """The same shape, dtype and bits (so -0.0 is not 0.0, and a NaN equals itself), without copies."""
+    if a.shape != b.shape or a.dtype != b.dtype:
+        return False
+    return bool(np.array_equal(np.ascontiguousarray(a).view(np.uint8), np.ascontiguousarray(b).view(np.uint8)))
+
+
+def _every_leaf(tree) -> tuple:
+    """``(treedef, flags)`` with every leaf batched."""
+    leaves, td = jax.tree_util.tree_flatten(tree)
+    return td, (True,) * len(leaves)
+
+
+def stack_items(items: list, sharing_one: tuple):
+    """One batch of ``items`` as host arrays: batched leaves stacked on a leading axis, shared leaves once."""
+    td, flags = sharing_one
+    flat = [jax.tree_util.tree_leaves(t) for t in items]
+    leaves = [np.stack([np.asarray(f[i]) for f in flat]) if b else np.asarray(flat[0][i])
+              for i, b in enumerate(flags)]
+    return jax.tree_util.tree_unflatten(td, leaves)
 
 
 def _plan_one(scene, weights, *, config: PlannerConfig):
@@ -87,29 +151,31 @@ def _plan_one(scene, weights, *, config: PlannerConfig):
 
 
 @lru_cache(maxsize=16)
-def batched_planner(config: PlannerConfig, devices: tuple = ()) -> Callable:
-    """The compiled batch function ``(scenes, weights) -> dict`` for ``config`` (cached per config and devices).
+def batched_planner(config: PlannerConfig, devices: tuple = (), sharing: Sharing | None = None) -> Callable:
+    """The compiled batch function ``(scenes, weights) -> dict`` for ``config`` (cached per config, devices, sharing).
 
     Each item is one cold :func:`~legibot_jax.optimize.plan_step` from the scene's start. Every leaf of
-    ``scenes`` and ``weights`` carries a leading batch axis ``B``; the outputs are ``path (B, w+1, 2)``,
+    ``scenes`` and ``weights`` carries a leading batch axis ``B``, except those ``sharing`` marks shared
+    (:func:`shared_leaves`), which are passed once for the whole batch. The outputs are ``path (B, w+1, 2)``,
     ``status (B,)``, ``iterations (B,)`` and ``costs`` name → ``(B,)`` (:func:`kept_costs`). With more than one
     device the batch axis is split as in :func:`shard_batch`.
     """
-    return shard_batch(jax.vmap(lambda s, w: _plan_one(s, w, config=config)), devices)
-
-
-def stack_host(trees):
-    """Stack a list of equally shaped pytrees into one with a leading axis, as host numpy arrays."""
-    return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *trees)
+    one = lambda s, w: _plan_one(s, w, config=config)  # noqa: E731
+    vf = jax.vmap(one) if sharing is None else jax.vmap(one, in_axes=_axes(sharing, 0, None))
+    return shard_batch(vf, devices, sharing)
 
 
 def run_batches(config: PlannerConfig, scenes: list, weights: list, *, batch_size: int = DEFAULT_BATCH,
-                devices=None, progress: bool = False, label: str = "sweep", make_fn: Callable | None = None
-                ) -> tuple[dict, dict]:
+                devices=None, progress: bool = False, label: str = "sweep", make_fn: Callable | None = None,
+                share: bool = True) -> tuple[dict, dict]:
     """Plan every ``(scenes[i], weights[i])`` in compiled batches of ``batch_size`` (the last one padded).
 
-    ``make_fn(devices)`` replaces the batched planner (the closed-loop sweep passes its batched rollout;
-    ``devices`` is the tuple to shard over, empty for one device); its outputs are returned as they are.
+    The batched planner gets the leaves that are the same in every item (:func:`shared_leaves`: in a λ sweep
+    of one scene, the scene and the task weights) once per batch, without a batch axis, so what depends on
+    them alone is computed once per batch. ``make_fn(devices)`` replaces the batched planner (the closed-loop
+    sweep passes its batched rollout; ``devices`` is the tuple to shard over, empty for one device); it gets
+    every leaf stacked, and its outputs are returned as they are. ``share=False`` stacks every leaf for the
+    planner too (the batches before shared leaves; ``benchmarks/bench_sweep.py`` times both).
     ``progress`` draws a :mod:`tqdm` bar over the batches on stderr (a widget in Jupyter) whose rate
     excludes the first (compiling) batch.
 
@@ -131,7 +197,14 @@ def run_batches(config: PlannerConfig, scenes: list, weights: list, *, batch_siz
         raise InputError("batch_size", "a positive integer", batch_size)
     bs = int(math.ceil(int(batch_size) / nd) * nd)  # fixed, so that one compile serves every grid size
     shard = tuple(devs) if nd > 1 else ()
-    fn = batched_planner(config, shard) if make_fn is None else make_fn(shard)
+    if make_fn is None and share:
+        sharing = (shared_leaves(scenes), shared_leaves(weights))
+        if not any(sharing[0][1] + sharing[1][1]):  # N copies of one item: vmap needs one batched leaf
+            sharing = (sharing[0], _every_leaf(weights[0]))
+        fn = batched_planner(config, shard, sharing)
+    else:
+        sharing = (_every_leaf(scenes[0]), _every_leaf(weights[0]))
+        fn = batched_planner(config, shard) if make_fn is None else make_fn(shard)
     nb = int(math.ceil(n / bs))
     outs = []
     t_first = t_rest = 0.0
@@ -140,8 +213,8 @@ def run_batches(config: PlannerConfig, scenes: list, weights: list, *, batch_siz
         for b in range(nb):
             idx = np.arange(b * bs, (b + 1) * bs)
             idx = np.minimum(idx, n - 1)  # pad the last batch by repeating the last item
-            s = stack_host([scenes[i] for i in idx])
-            w = stack_host([weights[i] for i in idx])
+            s = stack_items([scenes[i] for i in idx], sharing[0])
+            w = stack_items([weights[i] for i in idx], sharing[1])
             t0 = time.perf_counter()
             out = jax.block_until_ready(fn(s, w))
             dt = time.perf_counter() - t0

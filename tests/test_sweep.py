@@ -58,7 +58,10 @@ SHARDED_SCRIPT = textwrap.dedent("""
     scn = lj.load_scenario(names[0])
     stack = lambda t: jax.tree_util.tree_map(lambda x: np.stack([np.asarray(x)] * {batch}), t)
     out = fn(stack(rollout_scene(scn, rcfg)), stack(scn.weights))
-    np.savez(sys.argv[1], paths=res.paths, arrived=res.arrived, soft=res.legibility_soft, overhead=res.overhead,
+    # the open-loop sweep's batches, with the leaves their items share replicated on both devices
+    res_open = sweep(names, {ls!r}, {lf!r}, config=cfg, batch_size={batch}, open_loop=True)
+    np.savez(sys.argv[1], paths=res.paths, open_paths=res_open.paths, open_devices=res_open.timing["devices"],
+             arrived=res.arrived, soft=res.legibility_soft, overhead=res.overhead,
              devices=res.timing["devices"], out_devices=len(out.trajectory.sharding.device_set))
 """)
 
@@ -229,12 +232,52 @@ def test_baseline_equals_the_planners_baseline(res_open, cfg, planner):
     np.testing.assert_allclose(res.baseline[1]["path"], plan.path, atol=1e-4)
 
 
-def test_sharded_sweep_equals_unsharded(res, sharded_run):
+def test_a_sweep_passes_what_its_items_share_once(cfg, planner):
+    """run_batches hands the planner the leaves every item shares (one scene, the task weights) once, without a
+    batch axis, and its plans are the plans of the fully stacked batch and of single plan calls."""
+    from legibot_jax.batching import run_batches, shared_leaves, stack_items
+    from legibot_jax.types import Weights
+
+    scn = lj.load_scenario(NAMES[1])
+    scene = scn.build_scene(cfg)
+    ws = [scn.weights._replace(lambda_sim=jnp.float32(a), lambda_fov=jnp.float32(b)) for a, b in
+          ((0.0, 0.0), (3.0, 0.5), (1.0, 1.0))]
+    td, flags = shared_leaves([scene, scene, scene])
+    assert not any(flags)
+    # equal values in another object are shared too; one changed value is not
+    copy = jax.tree_util.tree_map(lambda x: np.array(x), scene)
+    moved = scene._replace(robot_xy=scene.robot_xy + 0.1)
+    assert not any(shared_leaves([scene, copy])[1])
+    f_moved = shared_leaves([scene, moved])[1]
+    assert sum(f_moved) == 1
+    assert f_moved[next(i for i, x in enumerate(jax.tree_util.tree_leaves(scene)) if x is scene.robot_xy)]
+    tdw, fw = shared_leaves(ws)
+    assert [n for n, f in zip(Weights._fields, fw) if f] == ["lambda_sim", "lambda_fov"]
+    batch = stack_items(ws, (tdw, fw))
+    assert batch.lambda_sim.shape == (3,) and np.ndim(batch.goal) == 0
+    assert stack_items([scene] * 3, (td, flags)).grid_sdf.shape == np.shape(scene.grid_sdf)
+
+    shared, _ = run_batches(cfg, [scene] * 3, ws, batch_size=4)
+    stacked, _ = run_batches(cfg, [scene] * 3, ws, batch_size=4, share=False)
+    np.testing.assert_allclose(shared["path"], stacked["path"], atol=1e-3)
+    for i in (1, 2):
+        one = lj.plan_to_numpy(planner.plan(scene, ws[i]))
+        np.testing.assert_allclose(shared["path"][i], one.path, atol=1e-3)
+        assert shared["status"][i] == int(one.status)
+    # N copies of one item: nothing differs, and the batch still plans every copy
+    same, _ = run_batches(cfg, [scene] * 2, [ws[1]] * 2, batch_size=2)
+    np.testing.assert_allclose(same["path"][0], same["path"][1], atol=0)
+    np.testing.assert_allclose(same["path"][0], shared["path"][1], atol=1e-3)
+
+
+def test_sharded_sweep_equals_unsharded(res, res_open, sharded_run):
     proc, out = sharded_run
     stdout, stderr = proc.communicate(timeout=900)  # a hang guard: a slow VM compiles for minutes
     assert proc.returncode == 0, stderr[-3000:]
     got = np.load(out)
     assert int(got["devices"]) == 2 and int(got["out_devices"]) == 2
+    assert int(got["open_devices"]) == 2
+    np.testing.assert_allclose(got["open_paths"], res_open.paths, atol=1e-3)
     np.testing.assert_array_equal(got["arrived"], res.arrived)
     np.testing.assert_allclose(got["paths"][..., :EARLY, :], res.paths[..., :EARLY, :], atol=0.01)  # see EARLY
 
