@@ -167,12 +167,13 @@ def _interleaved(planners: dict, scene, weights, rounds: int = 30) -> dict:
     scenes = {k: s._replace(robot_vel=(first.path[1] - first.path[0]) / dt) for k, s in scenes.items()}
     ts = {k: [] for k in planners}
     its = {k: [] for k in planners}
-    for _ in range(rounds):
+    for r in range(rounds + 1):  # round 0 is not timed: a first warm call may compile (the previous core's does)
         for k, p in planners.items():
             t0 = time.perf_counter()
             prev[k] = jax.block_until_ready(p.plan(scenes[k], weights, warm_start=prev[k], elapsed=0.2))
-            ts[k].append(time.perf_counter() - t0)
-            its[k].append(int(prev[k].iterations))
+            if r:
+                ts[k].append(time.perf_counter() - t0)
+                its[k].append(int(prev[k].iterations))
     return {k: (np.median(ts[k]) * 1e3, np.percentile(ts[k], 95) * 1e3, float(np.median(its[k]))) for k in planners}
 
 
