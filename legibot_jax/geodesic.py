@@ -2,8 +2,9 @@ r"""Geodesic cost-to-go on a scenario's static map: the shortest collision-free 
 
 :class:`GeodesicField` is the distance the robot still has to drive to each goal, around tables, diners,
 clutter and walls. The evaluator's ``geodesic`` observer (:mod:`legibot_jax.evaluation.observer`) reads its
-expected cost-to-go from it, and the planner node reads the delivery's detour from it
-(``planner.belief_budget``, :class:`legibot_jax.stack.nodes.PlannerNode`).
+expected cost-to-go from it, and the planner node and the JAX rollout read the delivery's detour from it
+(``planner.belief_budget``: :class:`legibot_jax.stack.nodes.PlannerNode`, :mod:`legibot_jax.rollout`), through
+:func:`field_at` and :func:`delivery_detour`, written once for numpy and ``jax.numpy``.
 """
 
 from __future__ import annotations
@@ -93,20 +94,65 @@ class GeodesicField:
         self.dist = out
 
     def __call__(self, points) -> np.ndarray:
-        """:math:`V_G` at ``points (N, 2)`` → ``(N, G)``, m."""
-        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        g, h, w = self.dist.shape
-        u = (p - self.origin) / self.resolution  # fractional (col, row)
-        uc = np.clip(u, 0.0, [w - 1, h - 1])
-        off = self.resolution * np.linalg.norm(u - uc, axis=1)
-        j0 = np.clip(np.floor(uc[:, 0]).astype(int), 0, max(w - 2, 0))
-        i0 = np.clip(np.floor(uc[:, 1]).astype(int), 0, max(h - 2, 0))
-        fx, fy = uc[:, 0] - j0, uc[:, 1] - i0
-        j1, i1 = np.minimum(j0 + 1, w - 1), np.minimum(i0 + 1, h - 1)
-        d = self.dist
-        v = (d[:, i0, j0] * (1 - fx) * (1 - fy) + d[:, i0, j1] * fx * (1 - fy)
-             + d[:, i1, j0] * (1 - fx) * fy + d[:, i1, j1] * fx * fy)  # (G, N)
-        return v.T + off[:, None]
+        """:math:`V_G` at ``points (N, 2)`` → ``(N, G)``, m (:func:`field_at`)."""
+        return field_at(self.dist, self.origin, self.resolution, np.asarray(points, dtype=np.float64))
+
+
+def field_at(dist, origin, resolution, points, size=None, xp=np):
+    r"""A :class:`GeodesicField`'s grid read at ``points``: bilinear inside, clamped plus the distance outside.
+
+    One implementation for the host (numpy, float64: the evaluator's observer and the planner node) and the
+    traced rollout (``xp = jax.numpy``), whose grids are padded to a common shape when scenes are stacked.
+
+    .. math:: V(p) = \mathrm{bilinear}(V, \Pi(p)) + \lVert p - \Pi(p)\rVert
+
+    with :math:`\Pi` the projection onto the rectangle of cell centres.
+
+    Args:
+        dist: ``(G, H, W)`` values at the cell centres (row i is y, column j is x).
+        origin: ``(2,)`` centre of cell (0, 0), m.
+        resolution: Cell size, m.
+        points: ``(N, 2)`` query points, m.
+        size: ``(2,)`` the grid's own ``(W, H)`` where ``dist`` is padded beyond it (default: its shape).
+        xp: ``numpy`` or ``jax.numpy``.
+
+    Returns:
+        ``(N, G)`` values, m.
+    """
+    p = points.reshape(-1, 2)
+    w, h = (dist.shape[2], dist.shape[1]) if size is None else (size[0], size[1])
+    u = (p - origin) / resolution  # fractional (col, row)
+    uc = xp.clip(u, 0.0, xp.stack([w - 1, h - 1]) if xp is not np else [w - 1, h - 1])
+    if xp is np:
+        off = resolution * np.linalg.norm(u - uc, axis=1)
+    else:  # the same value, with a finite derivative inside the grid (where u = uc)
+        e2 = xp.sum((u - uc) ** 2, axis=1)
+        off = resolution * xp.where(e2 > 0, xp.sqrt(xp.where(e2 > 0, e2, 1.0)), 0.0)
+    j0 = xp.clip(xp.floor(uc[:, 0]).astype(int), 0, xp.maximum(w - 2, 0))
+    i0 = xp.clip(xp.floor(uc[:, 1]).astype(int), 0, xp.maximum(h - 2, 0))
+    fx, fy = uc[:, 0] - j0, uc[:, 1] - i0
+    j1, i1 = xp.minimum(j0 + 1, w - 1), xp.minimum(i0 + 1, h - 1)
+    d = dist
+    v = (d[:, i0, j0] * (1 - fx) * (1 - fy) + d[:, i0, j1] * fx * (1 - fy)
+         + d[:, i1, j0] * (1 - fx) * fy + d[:, i1, j1] * fx * fy)  # (G, N)
+    return v.T + off[:, None]
+
+
+def delivery_detour(driven, left, route, xp=np):
+    r"""A delivery's detour so far, as a fraction of its shortest route (:attr:`legibot_jax.types.Scene.detour`).
+
+    .. math:: \frac{D + [V(q) - d_{arrive}]_+}{\max(V(S) - d_{arrive}, 10^{-6})} - 1
+
+    Args:
+        driven: D, the distance driven since the delivery's origin S, m.
+        left: :math:`V(q) - d_{arrive}`, the geodesic distance still to go to the arrival disc, m.
+        route: :math:`V(S) - d_{arrive}`, the route's length from S, m.
+        xp: ``numpy`` or ``jax.numpy``.
+
+    Returns:
+        ``()`` the fraction (0 on the shortest route).
+    """
+    return (driven + xp.maximum(left, 0.0)) / xp.maximum(route, 1e-6) - 1.0
 
 
 _FIELDS: dict = {}

@@ -23,7 +23,11 @@ ground-truth perception and no wall-clock deadline:
   same array-generic function, on the scenario's circles, walls and people at fixed capacity, masked);
 * warm starts are those of :meth:`LegibilityPlanner.plan <legibot_jax.planner.LegibilityPlanner.plan>`: the
   last valid plan's path, expected paths and (when :func:`~legibot_jax.optimize.plan_step` takes
-  ``warm_candidates``) every lane's own result, shifted by the exact elapsed ticks × dt.
+  ``warm_candidates``) every lane's own result, shifted by the exact elapsed ticks × dt;
+* with ``planner.belief_budget`` each replan's scene carries the delivery's detour so far
+  (:attr:`~legibot_jax.types.Scene.detour`) as the planner node computes it: the distance driven, sampled at
+  every replan, and G*'s geodesic cost-to-go read from the scenario's
+  :class:`~legibot_jax.geodesic.GeodesicField` (:func:`~legibot_jax.geodesic.delivery_detour`).
 
 The loop over replan periods is a ``lax.while_loop`` bounded by ``steps`` control ticks that stops as soon as
 every rollout of a batch has ended (a ``lax.scan`` would keep planning for frozen runs); each period plans
@@ -57,6 +61,7 @@ import numpy as np
 
 from legibot_jax.batching import resolve_devices, shard_batch
 from legibot_jax.errors import CapacityError, InputError
+from legibot_jax.geodesic import delivery_detour, field_at, geodesic_field
 from legibot_jax.geometry import wrap_angle
 from legibot_jax.optimize import plan_step
 from legibot_jax.control.kinematics import integrate_twist
@@ -135,9 +140,6 @@ class RolloutConfig:
     def __post_init__(self):
         if not isinstance(self.planner, PlannerConfig):
             raise InputError("rollout.planner", "a PlannerConfig", type(self.planner).__name__)
-        if self.planner.belief_budget is not None:
-            raise InputError("planner.belief_budget", "None in a JAX rollout (it does not track the delivery's "
-                             "detour; `legibot simulate --engine python` does)", self.planner.belief_budget)
         for name in ("control_rate", "replan_rate", "hold_time", "person_radius", "body_radius"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v < math.inf):
@@ -222,6 +224,13 @@ class RolloutScene(NamedTuple):
             and the safety filter as the Python loop reads it; a 2 × 2 grid of :data:`NO_MAP` without a map.
         map_origin: ``(2,)`` world xy of the map grid's cell (0, 0) centre.
         map_resolution: ``()`` its cell size, m.
+        route_field: ``(Hr, Wr)`` with ``planner.belief_budget``: the geodesic cost-to-go of G* at the cell
+            centres of the scenario's :class:`~legibot_jax.geodesic.GeodesicField` (the planner node's), m;
+            :func:`stack` pads it to the batch's largest shape. Without a budget a 2 × 2 placeholder.
+        route_origin: ``(2,)`` world xy of its cell (0, 0) centre.
+        route_resolution: ``()`` its cell size, m.
+        route_size: ``(2,)`` int32 its own ``(Wr, Hr)`` (before any padding).
+        route_length: ``()`` :math:`V_{G^*}(S) - d_{arrive}` from the start S, m: the delivery's shortest route.
     """
 
     scene: Scene
@@ -243,6 +252,11 @@ class RolloutScene(NamedTuple):
     map_sdf: jax.Array
     map_origin: jax.Array
     map_resolution: jax.Array
+    route_field: jax.Array
+    route_origin: jax.Array
+    route_resolution: jax.Array
+    route_size: jax.Array
+    route_length: jax.Array
 
 
 #: Distance every cell of the placeholder map grid reads in a scenario without a map, m (never the minimum).
@@ -426,6 +440,16 @@ def rollout_scene(scenario: Scenario, config: RolloutConfig, *, max_time: float 
         map_sdf, map_origin, map_res = np.asarray(sdf), np.asarray(origin).reshape(2), float(res)
     else:
         map_sdf, map_origin, map_res = np.full((2, 2), NO_MAP), np.zeros(2), 1.0
+    if cfg.belief_budget is not None:  # the planner node's detour, on the same field (stack.nodes.PlannerNode.detour)
+        field = geodesic_field(scenario)
+        route = field.dist[scenario.target_index]
+        route_kw = dict(route_field=f32(route), route_origin=f32(field.origin), route_resolution=f32(field.resolution),
+                        route_size=jnp.asarray([route.shape[1], route.shape[0]], jnp.int32),
+                        route_length=f32(field(np.asarray(scenario.robot.xy, float)[None])[0, scenario.target_index]
+                                         - scenario.robot.arrive_distance))
+    else:
+        route_kw = dict(route_field=f32(np.zeros((2, 2))), route_origin=f32(np.zeros(2)), route_resolution=f32(1.0),
+                        route_size=jnp.asarray([2, 2], jnp.int32), route_length=f32(1.0))
     return RolloutScene(scene=scene, tables=f32(tables), static_mask=jnp.asarray(static_mask), walls=f32(walls),
                         wall_mask=jnp.asarray(np.arange(cfg.max_segments) < len(seg)), bodies=f32(bodies),
                         body_mask=jnp.asarray(np.arange(cfg.max_observers) < len(obs)), people_waypoints=f32(wp),
@@ -433,11 +457,27 @@ def rollout_scene(scenario: Scenario, config: RolloutConfig, *, max_time: float 
                         people_slot=jnp.asarray(slot, jnp.int32), observer_schedule=f32(sched),
                         has_schedule=jnp.asarray(has_sched), has_observer=jnp.asarray(k >= 0), max_time=f32(mt),
                         safety_radius=f32(max([PERSON_RADIUS] + [float(p.radius) for p in scenario.people])),
-                        map_sdf=f32(map_sdf), map_origin=f32(map_origin), map_resolution=f32(map_res))
+                        map_sdf=f32(map_sdf), map_origin=f32(map_origin), map_resolution=f32(map_res), **route_kw)
+
+
+def pad_scenes(scenes: list) -> list:
+    """RolloutScenes whose ``route_field`` grids are padded (edge values) to the largest among them, so that
+    they stack; ``route_size`` keeps each grid's own size, and no read goes past it."""
+    shapes = [np.shape(s.route_field) for s in scenes]
+    hw = tuple(max(sh[k] for sh in shapes) for k in (0, 1))
+    return [s if np.shape(s.route_field) == hw else
+            s._replace(route_field=np.pad(np.asarray(s.route_field),
+                                          [(0, hw[0] - np.shape(s.route_field)[0]),
+                                           (0, hw[1] - np.shape(s.route_field)[1])], mode="edge"))
+            for s in scenes]
 
 
 def stack(trees):
-    """Stack pytrees (RolloutScenes, Weights) along a new leading batch axis (host numpy)."""
+    """Stack pytrees (RolloutScenes, Weights) along a new leading batch axis (host numpy); RolloutScenes are
+    padded first (:func:`pad_scenes`)."""
+    trees = list(trees)
+    if trees and all(isinstance(t, RolloutScene) for t in trees):
+        trees = pad_scenes(trees)
     return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *trees)
 
 
@@ -559,6 +599,8 @@ class _Carry(NamedTuple):
     plan_expected: jax.Array
     plan_status: jax.Array
     commands: jax.Array
+    driven: jax.Array     # () distance driven since the start, sampled at every replan (planner.belief_budget)
+    last_xy: jax.Array    # (2,) where the robot was at the last replan
 
 
 def _vel_world(yaw, cmd):
@@ -620,6 +662,13 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
         live = ~c.done
         t = c.k.astype(f32) * f32(dt_c)
         scene = planner_scene(rs, t, c.xy, c.yaw, _vel_world(c.yaw, c.base_cmd))
+        if pc.belief_budget is not None:  # the delivery's detour so far, as the planner node tracks it
+            d2 = jnp.sum((c.xy - c.last_xy) ** 2)
+            driven = c.driven + jnp.where(live & (d2 > 0), jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
+            left = field_at(rs.route_field[None], rs.route_origin, rs.route_resolution, c.xy[None], rs.route_size,
+                            xp=jnp)[0, 0] - sc.arrive_distance
+            scene = scene._replace(detour=delivery_detour(driven, left, rs.route_length, xp=jnp))
+            c = c._replace(driven=driven, last_xy=jnp.where(live, c.xy, c.last_xy))
         elapsed = jnp.where(c.has_plan, (c.k - c.plan_k).astype(f32) * f32(dt_c), 0.0)
         if _PER_LANE_WARM:  # the planner warm-starts every lane from its own last result (as LegibilityPlanner.plan)
             plan = plan_step(scene, weights, c.path, c.expected, c.has_plan, elapsed, c.lanes, c.lane, config=pc)
@@ -687,7 +736,8 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
                 plan_iterations=jnp.zeros((n_plans,), jnp.int32),
                 plan_expected=jnp.zeros((n_plans, pc.max_goals, t1, 2), f32),
                 plan_status=jnp.zeros((n_plans,), jnp.int32),
-                commands=jnp.zeros((steps + 1 if config.record_plans else 0, 4), f32))
+                commands=jnp.zeros((steps + 1 if config.record_plans else 0, 4), f32),
+                driven=f32(0.0), last_xy=xy0)
     c = jax.lax.while_loop(lambda c: ~c.done, period, record(_tied(c0, weights, sc)))
     n = jnp.minimum(c.k, steps) + 1
     idx = jnp.arange(steps + 1)

@@ -58,8 +58,8 @@ class Scene(NamedTuple):
             the observer judges intent from there (C_Sim's confidence gate).
         detour: ``()`` how far the current delivery is over its shortest route, as a fraction:
             (distance driven since ``origin_xy`` + geodesic distance still to go to G*) / geodesic distance
-            from ``origin_xy`` − 1 (the planner node tracks it; 0 where nobody does). The belief form's
-            budget (``PlannerConfig.belief_budget``) reads it.
+            from ``origin_xy`` − 1 (the planner node and the JAX rollout track it; 0 where nobody does). The
+            belief form's budget (``PlannerConfig.belief_budget``) reads it.
     """
 
     goals: jax.Array
@@ -303,8 +303,8 @@ class PlannerConfig:
         belief_budget: ε of the "belief" form's detour budget, or None (default: no budget). The form's
             weight fades (smoothstep) from full at a detour of ε − 0.05 to 0 at ε, where the detour is the
             scene's :attr:`Scene.detour`: (distance driven since the delivery began + geodesic distance still
-            to go) / geodesic distance from the origin − 1, which the planner node tracks. Legibility then
-            stops spending path once the delivery has spent its budget.
+            to go) / geodesic distance from the origin − 1, which the planner node and the JAX rollout track.
+            Legibility then stops spending path once the delivery has spent its budget.
         max_goals: Goal capacity G.
         max_observers: Observer capacity O.
         max_circles: Circle capacity C: moving people (static circles go to the grid).

@@ -403,16 +403,12 @@ def test_unseen_h_start_prices_unseen_motion_without_steering_it():
         base.replace(unseen_h="goal")
 
 
-def test_belief_budget_is_checked_and_the_rollout_refuses_it():
+def test_belief_budget_is_checked():
     with pytest.raises(InputError, match="planner.belief_budget"):
         lj.PlannerConfig(belief_budget=0.18)  # the default form has no budget
     for bad in (0.0, -0.1, 11.0, True, "0.2"):
         with pytest.raises(InputError, match="planner.belief_budget"):
             lj.PlannerConfig(sim_form="belief", belief_budget=bad)
-    from legibot_jax.rollout import RolloutConfig
-
-    with pytest.raises(InputError, match="planner.belief_budget"):
-        RolloutConfig(lj.PlannerConfig(sim_form="belief", belief_budget=0.18))
 
 
 def test_the_belief_budget_fades_the_form_as_the_delivery_spends_it():
@@ -450,18 +446,73 @@ def test_the_planner_node_tracks_the_deliverys_detour():
     assert node.detour(away) == pytest.approx(expect, rel=1e-6) and expect > 0.5
 
 
-def test_the_belief_budget_bounds_the_path_where_no_route_within_it_is_more_legible():
-    """random-s1000-042: no path within +15 % reads better than the baseline's, and the belief form drove
-    1.8 × the baseline's path chasing a shortfall it could not remove (README, "Generalisation")."""
+def test_the_rollout_reads_the_detour_as_the_planner_node_does():
+    """The JAX rollout's detour (its route grid, :func:`legibot_jax.geodesic.field_at` in ``jax.numpy``) is the
+    planner node's, also from a grid padded for stacking."""
+    from legibot_jax.geodesic import delivery_detour, field_at
+    from legibot_jax.rollout import RolloutConfig, pad_scenes, rollout_scene
+    from legibot_jax.stack.bus import Bus
+    from legibot_jax.stack.nodes import PlannerNode
+
+    scn = _walled_scene()
+    scn = dataclasses.replace(scn, planner={"sim_form": "belief", "belief_budget": 0.18})
+    node = PlannerNode(scn, Bus(), lj.LegibilityPlanner(scn.config), scn.weights)
+    node.origin = np.asarray(scn.robot.xy, float)
+    rs = rollout_scene(scn, RolloutConfig(scn.config))
+    wider = dataclasses.replace(scn, goals=scn.goals + (Goal("C", np.array([9.0, -7.0])),))  # a larger field: rs gets padded
+    padded = pad_scenes([rs, rollout_scene(wider, RolloutConfig(wider.config))])[0]
+    assert padded.route_field.shape[0] > rs.route_field.shape[0] and padded.route_field.shape[1] > rs.route_field.shape[1]
+    for xy, driven in (((1.8, 1.5), 2.3), ((-2.0, 0.0), 2.0), ((-8.0, 6.0), 12.0)):  # the last one off the grid
+        node.driven = driven
+        for r in (rs, padded):
+            left = field_at(jnp.asarray(r.route_field)[None], r.route_origin, r.route_resolution,
+                            jnp.asarray(xy, jnp.float32)[None], r.route_size, xp=jnp)[0, 0] - scn.robot.arrive_distance
+            got = float(delivery_detour(jnp.float32(driven), left, r.route_length, xp=jnp))
+            assert got == pytest.approx(node.detour(np.array(xy)), abs=1e-4), xy
+    none = rollout_scene(scn, RolloutConfig(scn.config.replace(belief_budget=None)))
+    assert none.route_field.shape == (2, 2)  # no budget: no grid to carry
+
+
+@pytest.fixture(scope="module")
+def budget_runs():
+    """random-s1000-042 in the Python loop, the belief form without and with ε = 0.18, and its shortest route."""
     from legibot_jax.sim import simulate
 
     scn = random_restaurant(1000, 42)
-    length = {}
+    runs = {}
     for budget in (None, 0.18):
         planner = {**scn.planner, "sim_form": "belief", "belief_budget": budget, "grid_shape": (401, 401)}
-        run = simulate(dataclasses.replace(scn, planner=planner), "legible", deadline=float("inf"))
-        assert run.reached and run.collisions == 0, budget
-        length[budget] = run.path_length
+        s = dataclasses.replace(scn, planner=planner)
+        runs[budget] = (s, simulate(s, "legible", deadline=float("inf")))
     route = GeodesicField(scn)(scn.robot.xy[None])[0, scn.target_index] - scn.robot.arrive_distance
+    return runs, route
+
+
+def test_the_belief_budget_bounds_the_path_where_no_route_within_it_is_more_legible(budget_runs):
+    """random-s1000-042: no path within +15 % reads better than the baseline's, and the belief form drove
+    1.8 × the baseline's path chasing a shortfall it could not remove (README, "Generalisation")."""
+    runs, route = budget_runs
+    for budget, (_, run) in runs.items():
+        assert run.reached and run.collisions == 0, budget
+    length = {b: run.path_length for b, (_, run) in runs.items()}
     assert length[None] > 1.5 * route  # the form alone spends far beyond any budget ...
     assert length[0.18] < 0.8 * length[None] and length[0.18] < 1.4 * route  # ... and with one it stops
+
+
+def test_the_jax_rollout_spends_the_budget_as_the_python_loop_does(budget_runs):
+    """The budget in the compiled closed loop (so ``sweep``, ``tune`` and ``simulate --engine jax`` take it):
+    the run of the Python loop, within the bounds of ``tests/test_rollout.py`` (measured: 159 against 164 rows,
+    path 3.40 against 3.48 m, 11 cm apart at the same time, L_soft 0.4740 against 0.4739)."""
+    from legibot_jax.rollout import RolloutConfig, rollout, trajectory
+
+    runs, route = budget_runs
+    scn, run = runs[0.18]
+    res = jax.device_get(rollout(scn, scn.weights, RolloutConfig(scn.config)))
+    tj, py = trajectory(res), run.trajectory
+    assert bool(res.arrived) and int(res.collisions) == 0 and int(res.failed_plans) == 0
+    assert abs(len(tj) - len(py)) <= 0.1 * len(py), (len(tj), len(py))
+    n = min(len(tj), len(py))
+    assert np.hypot(*(tj[:n, 1:3] - py[:n, 1:3]).T).max() <= 0.5
+    assert float(res.path_length) == pytest.approx(run.path_length, rel=0.05)
+    assert float(res.path_length) < 0.8 * runs[None][1].path_length  # the rollout tracks the detour: it stops too
+    assert abs(legibility_score(scn, tj, mode="soft") - legibility_score(scn, py, mode="soft")) <= 0.01

@@ -13,7 +13,7 @@ import numpy as np
 from legibot_jax.optimize import baseline_weights
 from legibot_jax.planner import LegibilityPlanner, plan_to_numpy
 from legibot_jax.control.controller import TrajectoryController
-from legibot_jax.geodesic import geodesic_field
+from legibot_jax.geodesic import delivery_detour, geodesic_field
 from legibot_jax.scenario import Scenario, make_scene
 from legibot_jax.errors import CapacityError
 from legibot_jax.stack.bus import Bus
@@ -216,7 +216,7 @@ class PlannerNode:
         with D the distance driven since the delivery's origin S (sampled at every scene), q the robot's
         position and V the geodesic distance to G* around the scenario's static obstacles
         (:func:`legibot_jax.geodesic.geodesic_field`, which ends at the table's centre; the arrival radius
-        is taken off).
+        is taken off): :func:`legibot_jax.geodesic.delivery_detour`, which the JAX rollout computes too.
 
         Args:
             xy: ``(2,)`` the robot's position, m.
@@ -225,8 +225,8 @@ class PlannerNode:
             A fraction (0 on the shortest route).
         """
         v = geodesic_field(self.scenario)(np.stack([self.origin, np.asarray(xy, float)]))[:, self.target]
-        v = np.maximum(v - self.scenario.robot.arrive_distance, 0.0)
-        return (self.driven + float(v[1])) / max(float(v[0]), 1e-6) - 1.0
+        v = v - self.scenario.robot.arrive_distance
+        return float(delivery_detour(self.driven, v[1], v[0]))
 
     def tick(self, t: float) -> None:
         scene = self.scene_at(t)

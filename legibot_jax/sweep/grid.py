@@ -26,7 +26,7 @@ from legibot_jax.batching import DEFAULT_BATCH, run_batches
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation._inputs import positive
 from legibot_jax.optimize import baseline_weights
-from legibot_jax.rollout import RolloutConfig, default_steps, rollout_fn, rollout_scene
+from legibot_jax.rollout import RolloutConfig, default_steps, pad_scenes, rollout_fn, rollout_scene
 from legibot_jax.scenario import Scenario, load_scenario
 from legibot_jax.sweep.ranges import DEFAULT_AXES, DEFAULT_LAMBDA_FOV, DEFAULT_LAMBDA_SIM, parse_axes
 from legibot_jax.sweep.result import SweepResult
@@ -138,7 +138,7 @@ def sweep(scenarios, lambda_sim=DEFAULT_LAMBDA_SIM, lambda_fov=DEFAULT_LAMBDA_FO
         rcfg = rollout_config or RolloutConfig(cfg)
         cfg = rcfg.planner
         steps = default_steps(scns, rcfg) if steps is None else steps
-        scenes = [rollout_scene(s, rcfg) for s in scns]
+        scenes = pad_scenes([rollout_scene(s, rcfg) for s in scns])  # route grids of one shape: they stack
     else:
         scenes = [s.build_scene(cfg) for s in scns]
     for s in scns:
