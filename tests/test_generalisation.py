@@ -505,7 +505,7 @@ def test_the_jax_rollout_spends_the_budget_as_the_python_loop_does(budget_runs):
     path 3.40 against 3.48 m, 11 cm apart at the same time, L_soft 0.4740 against 0.4739)."""
     from legibot_jax.rollout import RolloutConfig, rollout, trajectory
 
-    runs, route = budget_runs
+    runs, _ = budget_runs
     scn, run = runs[0.18]
     res = jax.device_get(rollout(scn, scn.weights, RolloutConfig(scn.config)))
     tj, py = trajectory(res), run.trajectory

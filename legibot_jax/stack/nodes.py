@@ -144,6 +144,7 @@ class PlannerNode:
         self.target = scenario.target_index
         self.origin: np.ndarray | None = None  # where the current delivery began (set on the first scene)
         self.driven = 0.0  # distance driven since then, m (sampled at every scene)
+        self._last_xy: np.ndarray | None = None  # where the robot was at the last scene
         self.prev: Plan | None = None
         self.prev_t = 0.0
         self.log: list[dict] = []
