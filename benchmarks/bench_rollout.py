@@ -14,7 +14,11 @@ Environment:
         scenes were cut to ``circle_slots = 4`` discs (``RolloutConfig(circle_slots=None)``: the loop's 16) at
         every batch size of the rate rows up to 8; "safety" times the rollout without the safety filter
         (``RolloutConfig(safety=False)``, the rollout before the filter was ported); "goals" times it with the
-        goal capacity of 4 that every built-in scenario planned with before its config fitted its 2 goals.
+        goal capacity of 4 that every built-in scenario planned with before its config fitted its 2 goals;
+        "clearance" compiles, in the same process, the rollout with the clearance kernels of before 2026-12-22
+        (fourteenth session: circle distances summed over the coordinate axis, minima over discs, walls and
+        braking steps as reductions) beside today's, checks that both give the same trajectories bit for bit, and
+        times the two alternately (LEGIBOT_BENCH_ROUNDS rounds of two batches each, default 3).
     LEGIBOT_BENCH_HOST_DEVICES: split the CPU into this many XLA host devices
         (``--xla_force_host_platform_device_count``, set before jax is imported) and shard every batch across
         them (the sweep's ``shard_map``); default 1.
@@ -22,6 +26,7 @@ Environment:
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import platform
@@ -68,6 +73,72 @@ def _rollout_rate(batch: int, planner_kw: dict | None = None, **rollout_kw) -> d
     timing["mean_replans"] = float(np.mean(out.replans))
     timing["collisions"] = int(np.sum(out.collisions))
     return timing
+
+
+@contextlib.contextmanager
+def _reduction_clearance():
+    """While active, traces see the clearance kernels of before 2026-12-22: XLA reductions over small axes."""
+    import numpy as np
+
+    import legibot_jax.control.safety as safety
+    import legibot_jax.obstacles as obstacles
+
+    def circle_distance(p, circles, velocities, times, *, xp):
+        r = p[:, None] - (circles[None, :, :2] + times[:, None, None] * velocities[None])
+        return xp.sqrt(xp.sum(r * r, axis=-1)) - circles[None, :, 2]
+
+    def reduce_min(a, xp=np):
+        return xp.min(a, axis=-1)
+
+    saved = obstacles.circle_distance, obstacles.min_last, safety.min_last
+    obstacles.circle_distance, obstacles.min_last, safety.min_last = circle_distance, reduce_min, reduce_min
+    try:
+        yield
+    finally:
+        obstacles.circle_distance, obstacles.min_last, safety.min_last = saved
+
+
+def _clearance_pair(batch: int, rounds: int) -> tuple[dict, dict]:
+    """Rollouts/s with the clearance kernels before and after, compiled in one process and timed alternately.
+
+    Returns the best round of each (rate over ``2 * batch`` rollouts, compile excluded) and checks that both
+    programs drive the same trajectories bit for bit."""
+    import numpy as np
+
+    import legibot_jax as lj
+    from legibot_jax.rollout import RolloutConfig, default_steps, rollout_fn, rollout_scene
+    from legibot_jax.sweep import run_batches
+
+    scn = lj.load_scenario(SCENARIO)
+    rcfg = RolloutConfig(scn.config)
+    steps = default_steps(scn, rcfg)
+    n = 2 * batch
+    ls, lf = np.linspace(0.0, 80.0, n), np.linspace(0.0, 4.0, n)[::-1]
+    ws = [scn.weights._replace(lambda_sim=np.float32(a), lambda_fov=np.float32(b)) for a, b in zip(ls, lf)]
+    rs = rollout_scene(scn, rcfg)
+    fns = {}
+
+    def run(which):
+        make = lambda shard: fns.setdefault((which, shard), rollout_fn.__wrapped__(rcfg, steps, True, shard))  # noqa: E731
+        c0 = time.process_time()
+        out, timing = run_batches(rcfg.planner, [rs] * n, ws, batch_size=batch, devices=HOST_DEVICES, make_fn=make)
+        timing["cpu_s"] = time.process_time() - c0
+        timing["arrived"], timing["mean_replans"] = int(np.sum(out.arrived)), float(np.mean(out.replans))
+        return out, timing
+
+    with _reduction_clearance():
+        ref, t_before = run("before")  # traces and compiles the "before" program
+    out, t_after = run("after")
+    same = bool(np.array_equal(np.asarray(ref.trajectory), np.asarray(out.trajectory)))
+    best = {}
+    for _ in range(rounds):
+        for which in ("before", "after"):
+            _, t = run(which)
+            if which not in best or t["plans_per_s"] > best[which]["plans_per_s"]:
+                best[which] = t
+    for t, first in ((best["before"], t_before), (best["after"], t_after)):
+        t["same_trajectories"], t["first_batch_s"] = same, first["first_batch_s"]  # the compile's batch
+    return best["before"], best["after"]
 
 
 def _sweep_time(grid: int, batch: int) -> dict:
@@ -128,6 +199,12 @@ def run() -> list[dict]:
         if pair == "goals":
             r0 = _rollout_rate(b, {"max_goals": 4})
             rows.append(_rate_row(r0, "before: closed-loop rollouts with 4 goal slots", machine))
+        if pair == "clearance":
+            r0, r = _clearance_pair(b, int(os.environ.get("LEGIBOT_BENCH_ROUNDS", "3")))
+            same = "same trajectories bit for bit" if r["same_trajectories"] else "trajectories DIFFER"
+            rows.append(_rate_row(r0, f"before: clearance kernels as reductions ({same})", machine))
+            rows.append(_rate_row(r, f"after: clearance kernels component-wise ({same})", machine))
+            continue
         r = _rollout_rate(b)
         rows.append(_rate_row(r, "closed-loop rollouts (circle_slots = 4)", machine))
     if grid >= 32:

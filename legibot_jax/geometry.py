@@ -98,6 +98,31 @@ def se2_invert(T_a_b: tuple[float, float, float]) -> tuple[float, float, float]:
     return -(c * T_a_b[0] + s * T_a_b[1]), -(-s * T_a_b[0] + c * T_a_b[1]), -T_a_b[2]
 
 
+def min_last(a, xp=jnp):
+    r"""Minimum over the last axis, :math:`\min_k a_{\ldots k}`; array-generic, exact.
+
+    With ``jax.numpy`` it is a tree of elementwise ``minimum`` over halves of the axis, not a reduction:
+    XLA:CPU hands small reductions under ``vmap`` to a library kernel that costs several times a fused
+    loop (the safety filter's clearances over 11 discs, 32 walls and 22 braking steps: 60 against 15 µs
+    per call for 8 rollouts). A minimum has no rounding, so the result is bitwise that of ``xp.min``
+    (NaN included). ``numpy`` calls ``np.min``.
+
+    Args:
+        a: ``(..., K)`` values, K ≥ 1.
+        xp: ``numpy`` or ``jax.numpy``.
+
+    Returns:
+        ``(...)`` minima.
+    """
+    if xp is np:
+        return np.min(a, axis=-1)
+    while a.shape[-1] > 1:
+        h = a.shape[-1] // 2
+        low = xp.minimum(a[..., :h], a[..., h:2 * h])
+        a = xp.concatenate([low, a[..., 2 * h:]], axis=-1) if a.shape[-1] % 2 else low
+    return a[..., 0]
+
+
 def segment_distance(p, segments, *, eps: float = NORM_EPS, xp=jnp):
     r"""Distance from points to line segments (degenerate segments are points); array-generic.
 
@@ -126,6 +151,30 @@ def segment_distance(p, segments, *, eps: float = NORM_EPS, xp=jnp):
     dx = px - t * bx
     dy = py - t * by
     return xp.sqrt(dx * dx + dy * dy + eps * eps)
+
+
+def circle_distance(p, circles, velocities, times, *, xp=jnp):
+    r"""Signed distance from points to moving circles (negative inside); array-generic.
+
+    .. math:: d_i(q, t) = \lVert q - (c_i + t\,v_i) \rVert - r_i
+
+    Written component-wise, as :func:`segment_distance`: the same float64 numbers as a sum over the
+    coordinate axis in numpy, and in XLA:CPU no library reduction over that size-2 axis (several times
+    the cost of a fused loop under ``vmap``).
+
+    Args:
+        p: ``(P, 2)`` points.
+        circles: ``(C, 3)`` rows (x, y, r) at time 0.
+        velocities: ``(C, 2)`` circle velocities.
+        times: ``(P,)`` time of each point after 0.
+        xp: ``jax.numpy`` (default) or ``numpy``.
+
+    Returns:
+        ``(P, C)`` distances.
+    """
+    rx = p[:, 0, None] - (circles[:, 0] + times[:, None] * velocities[:, 0])
+    ry = p[:, 1, None] - (circles[:, 1] + times[:, None] * velocities[:, 1])
+    return xp.sqrt(rx * rx + ry * ry) - circles[None, :, 2]
 
 
 def grid_distance(p, sdf, origin, resolution, *, xp=jnp):

@@ -34,7 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from legibot_jax.geometry import grid_distance, segment_distance
+from legibot_jax.geometry import circle_distance, grid_distance, min_last, segment_distance
 
 #: Body radius of a person (seated observer or walker) when no radius is known, m.
 PERSON_RADIUS = 0.3
@@ -93,18 +93,16 @@ def disc_clearance(points, times, obstacles: Obstacles, radius: float, xp=np):
     c = xp.asarray(obstacles.circles, dtype=f).reshape(-1, 3)
     if c.shape[0]:
         cv = xp.asarray(obstacles.circle_vel, dtype=f).reshape(-1, 2)
-        centre = c[None, :, :2] + tt[:, None, None] * cv[None]
-        r = p[:, None] - centre
-        dc = xp.sqrt(xp.sum(r * r, axis=-1)) - c[None, :, 2]
+        dc = circle_distance(p, c, cv, tt, xp=xp)
         if obstacles.circle_mask is not None:
             dc = xp.where(obstacles.circle_mask[None], dc, xp.inf)
-        d = xp.minimum(d, xp.min(dc, axis=1))
+        d = xp.minimum(d, min_last(dc, xp))
     s = xp.asarray(obstacles.segments, dtype=f).reshape(-1, 4)
     if s.shape[0]:
         ds = segment_distance(p, s, eps=0.0, xp=xp)
         if obstacles.segment_mask is not None:
             ds = xp.where(obstacles.segment_mask[None], ds, xp.inf)
-        d = xp.minimum(d, xp.min(ds, axis=1))
+        d = xp.minimum(d, min_last(ds, xp))
     if obstacles.grid is not None:
         sdf, origin, res = obstacles.grid
         d = xp.minimum(d, grid_distance(p, xp.asarray(sdf, dtype=f), xp.asarray(origin, dtype=f), res, xp=xp))

@@ -278,6 +278,37 @@ def test_the_braking_rollout_stops_stepping_at_rest_with_the_same_positions():
     assert steps < braking_steps(lim, 0.05)  # from 0.3 m/s the robot is at rest before the rollout's end
 
 
+@pytest.mark.parametrize("k", [1, 2, 3, 11, 22, 32])
+def test_min_last_is_the_reduction_bit_for_bit(k):
+    import jax
+    import jax.numpy as jnp
+
+    from legibot_jax.geometry import min_last
+
+    rng = np.random.default_rng(k)
+    a = rng.normal(size=(8, 5, k)).astype(np.float32)
+    a[0, 0, rng.integers(k)] = np.nan  # a NaN anywhere in a row is that row's minimum
+    a[1, 0] = np.inf
+    a[2, 0, :] = -0.0
+    want = np.min(a, axis=-1)
+    got = np.asarray(jax.jit(jax.vmap(lambda x: min_last(x, jnp)))(a))
+    assert got.shape == want.shape
+    np.testing.assert_array_equal(got, want)  # NaN in the same places, every other value the same bits
+    assert np.isnan(got[0, 0]) and got[1, 0] == np.inf
+    np.testing.assert_array_equal(min_last(a, np), want)
+
+
+def test_circle_distance_is_the_reduction_form_in_float64():
+    from legibot_jax.geometry import circle_distance
+
+    rng = np.random.default_rng(3)
+    p, times = rng.normal(size=(200, 2)) * 4, rng.uniform(0, 3, 200)
+    circles, vel = np.c_[rng.normal(size=(11, 2)) * 4, rng.uniform(0.1, 1, 11)], rng.normal(size=(11, 2))
+    r = p[:, None] - (circles[None, :, :2] + times[:, None, None] * vel[None])
+    want = np.sqrt(np.sum(r * r, axis=-1)) - circles[None, :, 2]
+    np.testing.assert_array_equal(circle_distance(p, circles, vel, times, xp=np), want)  # the loop's numbers
+
+
 def test_disc_clearance_is_the_same_in_numpy_and_jax_with_a_grid_and_masks():
     import jax.numpy as jnp
 

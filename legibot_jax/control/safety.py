@@ -55,6 +55,7 @@ import math
 import jax
 import numpy as np
 
+from legibot_jax.geometry import min_last
 from legibot_jax.obstacles import PERSON_RADIUS, Obstacles, disc_clearance, scenario_obstacles
 from legibot_jax.control.controller import clamp_twist
 from legibot_jax.control.kinematics import integrate_twist
@@ -265,7 +266,7 @@ def safe_command(xy, yaw, cmd, prev, obstacles: Obstacles, radius: float, limits
     cands = clamp_commands(req, xp.broadcast_to(prev, req.shape), limits, dt, xp)
     pos = stopping_rollout(xy, yaw, cands, limits, dt, xp)
     times = dt * xp.arange(1, pos.shape[1] + 1, dtype=pos.dtype)
-    worst = xp.min(disc_clearance(pos, xp.broadcast_to(times, pos.shape[:2]), obstacles, radius, xp), axis=1)
+    worst = min_last(disc_clearance(pos, xp.broadcast_to(times, pos.shape[:2]), obstacles, radius, xp), xp)
     ok = worst >= need - 1e-9
     any_ok = xp.any(ok)
     i = xp.where(any_ok, xp.argmax(xp.where(ok, progress, -xp.inf)), xp.argmax(worst))
