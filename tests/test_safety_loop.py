@@ -278,6 +278,58 @@ def test_the_braking_rollout_stops_stepping_at_rest_with_the_same_positions():
     assert steps < braking_steps(lim, 0.05)  # from 0.3 m/s the robot is at rest before the rollout's end
 
 
+def test_stopping_reach_bounds_the_stopping_rollout_tightly():
+    from legibot_jax.control.safety import stopping_reach, stopping_rollout
+
+    rng = np.random.default_rng(5)
+    cmds = clamp_commands(np.c_[rng.uniform(-0.6, 0.6, (200, 2)), rng.uniform(-2, 2, 200)],
+                          np.c_[rng.uniform(-0.3, 0.3, (200, 2)), np.zeros(200)], LIMITS, DT)
+    pos = stopping_rollout(np.array([1.0, -2.0]), 0.4, cmds, LIMITS, DT)
+    travel = np.max(np.hypot(pos[..., 0] - 1.0, pos[..., 1] + 2.0), axis=1)
+    reach = np.array([stopping_reach(float(np.hypot(*c[:2])), LIMITS, DT) for c in cmds])
+    assert np.all(travel <= reach)
+    straight = np.abs(cmds[:, 2]) < 0.05  # without a turn the bound is the distance itself
+    np.testing.assert_allclose(travel[straight], reach[straight], rtol=1e-3, atol=1e-6)
+    assert straight.sum() > 0 and np.median(travel / reach) > 0.8
+
+
+@pytest.mark.parametrize("with_grid", [False, True])
+def test_the_fast_path_sends_what_the_full_check_would(monkeypatch, with_grid):
+    """Where the request's own stopping rollout cannot reach the margin, numpy skips the rollouts: its command
+    and scale must be those of the full check (forced here by a reach that is never small enough)."""
+    import legibot_jax.control.safety as safety
+
+    rng = np.random.default_rng(7)
+    circles = np.c_[rng.uniform(-3, 3, (6, 2)), rng.uniform(0.2, 0.5, 6)]
+    vel = np.zeros((6, 2))
+    vel[:2] = rng.normal(0, 0.8, (2, 2))  # two walkers
+    walls = np.array([[-4.0, -4.0, 4.0, -4.0], [4.0, -4.0, 4.0, 4.0]])
+    grid = (rng.uniform(0.5, 3.0, (9, 9)), np.array([-4.0, -4.0]), 1.0) if with_grid else None
+    obs = Obstacles(circles, vel, walls, grid)
+    cases = fast = slowed = 0
+    for _ in range(300):
+        i, a = rng.integers(6), rng.uniform(-np.pi, np.pi)  # near a disc: 6 cm to 0.6 m from its margin
+        u = np.array([np.cos(a), np.sin(a)])
+        xy, yaw = circles[i, :2] + u * (circles[i, 2] + 0.3 + rng.uniform(0.06, 0.6)), rng.uniform(-3, 3)
+        if disc_clearance(xy, np.zeros(()), obs, 0.3) < 0:
+            continue
+        c, s_ = np.cos(yaw), np.sin(yaw)
+        toward = -u * rng.uniform(0.1, 0.5)  # mostly towards the disc, in the robot's frame
+        cmd = np.r_[c * toward[0] + s_ * toward[1], -s_ * toward[0] + c * toward[1], rng.uniform(-1, 1)]
+        cmd[:2] += rng.normal(0, 0.15, 2)
+        prev = np.r_[rng.uniform(-0.5, 0.5, 2) * 0.5, rng.uniform(-1, 1) * 0.5]
+        got = safe_command(xy, yaw, cmd, prev, obs, 0.3, LIMITS, DT)
+        with monkeypatch.context() as m:
+            m.setattr(safety, "stopping_reach", lambda *a: np.inf)
+            full = safe_command(xy, yaw, cmd, prev, obs, 0.3, LIMITS, DT)
+        cases += 1
+        fast += got[2] != full[2]  # the fast path reports its bound, not the rollout's worst clearance
+        np.testing.assert_array_equal(got[0], full[0])
+        assert got[1] == full[1]
+        slowed += full[1] != 1.0
+    assert cases > 150 and fast > 30 and slowed > 10  # both paths were exercised, and the check intervened
+
+
 @pytest.mark.parametrize("k", [1, 2, 3, 11, 22, 32])
 def test_min_last_is_the_reduction_bit_for_bit(k):
     import jax

@@ -63,7 +63,7 @@ from legibot_jax.control.xp import first_last, last_first
 
 __all__ = ["PERSON_RADIUS", "SAFETY_MARGIN", "SAFETY_SCALES", "SLIDE_BOUNCE", "Obstacles", "SafetyFilter",
            "braking_steps", "clamp_commands", "clearance_normal", "disc_clearance", "integrate", "safe_command",
-           "stopping_rollout"]
+           "stopping_reach", "stopping_rollout"]
 
 #: Scales of the requested linear velocity tried by :func:`safe_command`, largest first.
 SAFETY_SCALES = (1.0, 0.75, 0.5, 0.3, 0.15, 0.0)
@@ -103,6 +103,30 @@ def integrate(xy, yaw, cmd, dt: float, xp=np):
 def braking_steps(limits, dt: float) -> int:
     """Control steps after which a braking robot is at rest from any allowed speed."""
     return int(math.ceil(limits.max_speed / (limits.max_accel * dt))) + 1
+
+
+def stopping_reach(speed: float, limits, dt: float) -> float:
+    r"""How far :func:`stopping_rollout` can take the robot from where it starts, for a command of ``speed``, m.
+
+    .. math:: R = dt \sum_{i=0}^{n-1} \max(\lVert v_0\rVert - i\,a_{max}\,dt,\ 0)
+
+    The command moves the robot by at most :math:`\lVert v\rVert dt` in a step (an arc is no shorter
+    than its chord), and braking (:func:`clamp_commands` towards 0) takes the speed down by exactly
+    :math:`a_{max} dt` a step until it is 0; ``n`` = :func:`braking_steps` + 1 steps. A relative 10⁻⁹ and
+    1 nm absorb the float64 rounding of those steps. The clearance is 1-Lipschitz in the position (circles,
+    segments), so no sample of the rollout is closer to a static obstacle than the start's clearance
+    minus R.
+
+    Args:
+        speed: ``‖(v_x, v_y)‖`` of the (clamped) command, m/s.
+        limits: The drive's limits. dt: Control period, s.
+
+    Returns:
+        R, m.
+    """
+    n = braking_steps(limits, dt) + 1
+    steps = np.maximum(speed - limits.max_accel * dt * np.arange(n), 0.0)
+    return float(dt * np.sum(steps)) * (1.0 + 1e-9) + 1e-9
 
 
 def stopping_rollout(xy, yaw, cmds, limits, dt: float, xp=np):
@@ -240,14 +264,24 @@ def safe_command(xy, yaw, cmd, prev, obstacles: Obstacles, radius: float, limits
     need = xp.minimum(margin, c0)
     first = int(np.argmax(np.asarray(scales)))
     if xp is np:
-        # Fast path: nothing within reach of any rollout (the robot travels at most max_speed per step).
+        # Fast path: nothing within reach of the request's own stopping rollout, which the full check would
+        # then find safe and send (no other candidate has more progress): the same command, without the
+        # rollouts. See stopping_reach.
+        top = clamp_commands(np.array([cmd[0] * sc[first], cmd[1] * sc[first], cmd[2]]), prev, limits, dt, xp)
         n = braking_steps(limits, dt) + 1
-        reach = limits.max_speed * dt * n
+        reach = stopping_reach(float(np.hypot(top[0], top[1])), limits, dt)
+        if obstacles.grid is not None:  # a bilinear read of a distance grid is √2-Lipschitz, not 1
+            reach *= math.sqrt(2.0)
+        # a moving disc gets no closer than its distance now less its own travel in the rollout's n·dt:
+        # the clearance to discs grown by that travel, held still
         cv = np.asarray(obstacles.circle_vel, dtype=np.float64).reshape(-1, 2)
-        people_reach = float(np.max(np.hypot(*cv.T))) * dt * n if len(cv) else 0.0
-        if c0 - reach - people_reach > margin:
-            req = np.array([cmd[0] * sc[first], cmd[1] * sc[first], cmd[2]])
-            return clamp_commands(req, prev, limits, dt, xp), 1.0, float(c0 - reach - people_reach)
+        c_far = c0
+        if np.any(cv):
+            cr = np.asarray(obstacles.circles, dtype=np.float64).reshape(-1, 3)
+            grown = np.c_[cr[:, :2], cr[:, 2] + np.hypot(cv[:, 0], cv[:, 1]) * (dt * n)]
+            c_far = disc_clearance(xy, 0.0, obstacles._replace(circles=grown, circle_vel=np.zeros_like(cv)), radius)
+        if c_far - reach > margin:
+            return top, 1.0, float(c_far - reach)
     wz = xp.zeros_like(sc) + cmd[2]
     req = xp.stack([cmd[0] * sc, cmd[1] * sc, wz], axis=1)
     progress, reported = sc, sc
