@@ -27,6 +27,37 @@ def _scene_build_ms(scn, n: int = 300) -> tuple[float, float]:
     return float(np.median(ts) * 1e3), float(np.percentile(ts, 90) * 1e3)
 
 
+def _safety_filter_time(scn, planner: str, n: int = 5) -> tuple[float, int, float]:
+    """Median over ``n`` Python-loop runs of the time spent in the safety filter (``SafetyFilter.filter``), s;
+    the commands for which it rolled out every candidate (its fast path did not apply); the run's median wall time."""
+    from legibot_jax.control import safety
+
+    spent, full = [0.0], [0]
+    filt, roll = safety.SafetyFilter.filter, safety.stopping_rollout
+
+    def timed(self, *a, **k):
+        t0 = time.perf_counter()
+        try:
+            return filt(self, *a, **k)
+        finally:
+            spent[0] += time.perf_counter() - t0
+
+    def counted(*a, **k):
+        full[0] += 1
+        return roll(*a, **k)
+
+    safety.SafetyFilter.filter, safety.stopping_rollout = timed, counted
+    try:
+        per_run, walls = [], []
+        for _ in range(n):
+            spent[0], full[0] = 0.0, 0
+            walls.append(simulate(scn, planner).wall_time)
+            per_run.append((spent[0], full[0]))
+    finally:
+        safety.SafetyFilter.filter, safety.stopping_rollout = filt, roll
+    return float(np.median([s for s, _ in per_run])), int(np.median([f for _, f in per_run])), float(np.median(walls))
+
+
 def run() -> list[dict]:
     rows = []
     for name in ("restaurant-s1-target0", "restaurant-s2-target1"):
@@ -35,6 +66,10 @@ def run() -> list[dict]:
         med, p90 = _scene_build_ms(scn)
         rows.append({"benchmark": f"scene build per replan (make_scene) {name}", "value": med, "unit": "ms",
                      "note": f"p90 {p90:.2f} ms, median of 300"})
+        spent, full, wall = _safety_filter_time(scn, "legible")
+        rows.append({"benchmark": f"safety filter per run {name} legible (Python loop)", "value": spent * 1e3,
+                     "unit": "ms", "note": f"{full} commands fully checked (every candidate rolled out); run "
+                                           f"{wall:.2f} s; medians of 5 runs"})
         for planner in ("legible", "baseline"):
             r = simulate(scn, planner)
             lat = r.latencies * 1e3
