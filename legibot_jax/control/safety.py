@@ -119,7 +119,8 @@ def stopping_reach(speed: float, limits, dt: float) -> float:
 
     Args:
         speed: ``‖(v_x, v_y)‖`` of the (clamped) command, m/s.
-        limits: The drive's limits. dt: Control period, s.
+        limits: The drive's limits.
+        dt: Control period, s.
 
     Returns:
         R, m.
