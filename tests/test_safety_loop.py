@@ -345,8 +345,10 @@ def test_min_last_is_the_reduction_bit_for_bit(k):
     want = np.min(a, axis=-1)
     got = np.asarray(jax.jit(jax.vmap(lambda x: min_last(x, jnp)))(a))
     assert got.shape == want.shape
-    np.testing.assert_array_equal(got, want)  # NaN in the same places, every other value the same bits
-    assert np.isnan(got[0, 0]) and got[1, 0] == np.inf
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))  # NaN in the same places
+    real = ~np.isnan(want)
+    np.testing.assert_array_equal(got.view(np.uint32)[real], want.view(np.uint32)[real])  # the same bits, -0.0 too
+    assert np.isnan(got[0, 0]) and got[1, 0] == np.inf and np.signbit(got[2, 0])
     np.testing.assert_array_equal(min_last(a, np), want)
 
 
