@@ -2,10 +2,14 @@
 
 
 def planner_overrides(pairs: list[str]) -> dict:
-    """``["FIELD=VALUE", …]`` → ``{FIELD: VALUE}``, each value an int, else a float, else the word."""
+    """``["FIELD=VALUE", …]`` → ``{FIELD: VALUE}``, each value true / false (a bool), else an int, else a float,
+    else the word."""
     out = {}
     for kv in pairs:
         k, _, v = kv.partition("=")
+        if v.lower() in ("true", "false"):
+            out[k] = v.lower() == "true"
+            continue
         for kind in (int, float, str):
             try:
                 out[k] = kind(v)

@@ -7,7 +7,8 @@ Run ``python benchmarks/bench_planner.py``; it prints a markdown table. ``run()`
   (tracing and lowering ``plan_step`` again) and after the exported program (:mod:`legibot_jax.aot`).
 * **warm replan** — ``planner.plan(scene, weights, warm_start=prev, elapsed=0.2)`` on
   restaurant-s1-target0 (w = 20 and w = 40) and on scenes with 2, 4 and 8 goals, median and p95.
-* **batched plans/s** — ``jax.vmap`` of the planner over 256 (λ_sim, λ_fov) pairs, cold starts.
+* **batched plans/s** — ``jax.vmap`` of the planner over 256 (λ_sim, λ_fov) pairs, cold starts; also with the
+  legible starts pruned to 3 and 2 lanes (``prune_keep``).
 * **goals rows** (issue 11, :func:`goals_rows`) — the default against core v3 (7bca162: every circle slot
   computed, :class:`_CoreV3`), the previous core and the Newton / scan levers on
   restaurant-s1, interleaved round by round in one process; toy-two-goals; 0/25/100/400 wall segments
@@ -287,8 +288,8 @@ def goals_rows(quick: bool = False) -> list[dict]:
 
 
 def batched_rows(scn, n: int = 256) -> list[dict]:
-    """Plans per second of ``jax.vmap`` over ``n`` (λ_sim, λ_fov) pairs from cold starts, before and after
-    (alternated, best of 3 each)."""
+    """Plans per second of ``jax.vmap`` over ``n`` (λ_sim, λ_fov) pairs from cold starts, before and after, and
+    with the legible starts pruned (``PlannerConfig.prune_keep``; alternated, best of 3 each)."""
     cfg = scn.config
     t1 = cfg.horizon + 1
     wp, we = jnp.zeros((t1, 2)), jnp.zeros((cfg.max_goals, t1, 2))
@@ -306,7 +307,10 @@ def batched_rows(scn, n: int = 256) -> list[dict]:
     c16 = cfg.replace(max_circles=16)
     fns = {BEFORE: (make(cfg.replace(loop="while")), scn.scene),
            "16 circle slots (the capacity before Scenario.config fitted it, 2026-12-21)": (make(c16), scn.build_scene(c16)),
-           f"after: default ({cfg.max_circles} circle slots)": (make(cfg), scn.scene)}
+           f"after: default ({cfg.max_circles} circle slots)": (make(cfg), scn.scene),
+           "prune_keep = 3 (cold starts pruned to 3 lanes after 20 of 80 iterations)": (make(cfg.replace(prune_keep=3)),
+                                                                                      scn.scene),
+           "prune_keep = 2": (make(cfg.replace(prune_keep=2)), scn.scene)}
     best = {k: np.inf for k in fns}
     for k, (f, sc) in fns.items():
         jax.block_until_ready(f(sc, grid))

@@ -18,7 +18,9 @@ Environment:
         "clearance" compiles, in the same process, the rollout with the clearance kernels of before 2026-12-22
         (fourteenth session: circle distances summed over the coordinate axis, minima over discs, walls and
         braking steps as reductions) beside today's, checks that both give the same trajectories bit for bit, and
-        times the two alternately (LEGIBOT_BENCH_ROUNDS rounds of two batches each, default 3).
+        times the two alternately (LEGIBOT_BENCH_ROUNDS rounds of two batches each, default 3); "prune" times the
+        default beside successive pruning in every replan (``prune_keep = 2, prune_warm = true``), alternated
+        (LEGIBOT_BENCH_ROUNDS rounds, default 2, best of each), and the sweep row projects the pruned rate.
     LEGIBOT_BENCH_HOST_DEVICES: split the CPU into this many XLA host devices
         (``--xla_force_host_platform_device_count``, set before jax is imported) and shard every batch across
         them (the sweep's ``shard_map``); default 1.
@@ -34,6 +36,8 @@ import sys
 import time
 
 SCENARIO = "restaurant-s1-target0"
+#: The planner fields of LEGIBOT_BENCH_PAIR=prune: successive pruning of the legible starts in every replan.
+PRUNED = {"prune_keep": 2, "prune_warm": True}
 TUNE_SCENARIO = "restaurant-s2-target0"
 TUNE_TARGET = 0.9
 HOST_DEVICES = int(os.environ.get("LEGIBOT_BENCH_HOST_DEVICES", "1"))
@@ -199,6 +203,17 @@ def run() -> list[dict]:
         if pair == "goals":
             r0 = _rollout_rate(b, {"max_goals": 4})
             rows.append(_rate_row(r0, "before: closed-loop rollouts with 4 goal slots", machine))
+        if pair == "prune":  # the default, then pruned warm replans (PlannerConfig.prune_warm), alternated
+            best = {}
+            for _ in range(int(os.environ.get("LEGIBOT_BENCH_ROUNDS", "2"))):
+                for k, kw in (("default", {}), ("pruned", PRUNED)):
+                    t = _rollout_rate(b, kw)
+                    if k not in best or t["plans_per_s"] > best[k]["plans_per_s"]:
+                        best[k] = t
+            rows.append(_rate_row(best["default"], "closed-loop rollouts, the default (every lane to the end)", machine))
+            r = best["pruned"]
+            rows.append(_rate_row(r, "closed-loop rollouts, prune_keep = 2, prune_warm = true", machine))
+            continue
         if pair == "clearance":
             r0, r = _clearance_pair(b, int(os.environ.get("LEGIBOT_BENCH_ROUNDS", "3")))
             same = "same trajectories bit for bit" if r["same_trajectories"] else "trajectories DIFFER"

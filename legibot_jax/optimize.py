@@ -345,7 +345,26 @@ def _minimise(f, x0: jax.Array, config: PlannerConfig, iters, learning_rate=None
     return jnp.where(ok, x, x0), i, status.astype(jnp.int32), fx
 
 
-def _adam_lanes(f, x0: jax.Array, aux, config: PlannerConfig, iters, learning_rate=None):
+def prune_iteration(config: PlannerConfig, iters, warm=False) -> jax.Array:
+    r"""k, the iterations that every legible lane runs before the pruning (``config.prune_keep``):
+    :math:`k = \lceil p N \rceil` with p = ``config.prune_at`` in a cold plan, and in a warm replan (``warm``,
+    may be traced) only with ``config.prune_warm``; otherwise N (no pruning).
+
+    Args:
+        config: Static config (``prune_at``, ``prune_warm``).
+        iters: N, the optimisation's iterations (may be traced).
+        warm: ``()`` bool, whether this is a warm replan (may be traced).
+
+    Returns:
+        ``()`` int32.
+    """
+    iters = jnp.asarray(iters, jnp.int32)
+    k = jnp.minimum(jnp.ceil(config.prune_at * iters.astype(jnp.float32)).astype(jnp.int32), iters)
+    return k if config.prune_warm else jnp.where(warm, iters, k)
+
+
+def _adam_lanes(f, x0: jax.Array, aux, config: PlannerConfig, iters, learning_rate=None, keep=None,
+                protect=None, keep_after=None):
     r"""Adam on every lane at once: ``fixed`` iterations of one loop over a ``(B, n, 2)`` batch.
 
     The same update as :func:`_minimise`'s ``"adam"`` with ``loop="fixed"``, lane by lane,
@@ -358,17 +377,28 @@ def _adam_lanes(f, x0: jax.Array, aux, config: PlannerConfig, iters, learning_ra
     never mix. Vmapping the gradient rather than the whole loop means the loop is traced once, not
     re-traced by the batching rule of ``while_loop``, and its predicate is the shared counter.
 
+    With ``keep`` (successive pruning, ``PlannerConfig.prune_keep``), every lane runs the first
+    :math:`k = \lceil p N \rceil` iterations (p = ``config.prune_at``); then only the ``keep`` lanes of lowest
+    :math:`f(x_b)`, the ``protect`` lane always among them, run iterations k..N−1 (a second loop over a
+    ``(keep, n, 2)`` batch, so a pruned lane costs nothing more), on the same schedule :math:`\eta_i`. The
+    others return their iterate at k. A kept lane's iterates are those it would have had without pruning.
+
     Args:
         f: ``f(x, a) -> ()`` with x ``(n, 2)`` and a one lane of ``aux``.
         x0: ``(B, n, 2)`` starts.
         aux: Pytree with leading axis B (per-lane data, e.g. the goal), or None.
-        config: Static config (``learning_rate``, ``tol``).
-        iters: Iterations (may be traced; the same for every lane).
+        config: Static config (``learning_rate``, ``tol``, ``prune_at``).
+        iters: Iterations N (may be traced; the same for every lane).
         learning_rate: Initial step size, m (default ``config.learning_rate``; may be traced).
+        keep: Static number of lanes that run all N iterations; None or 0 (or ≥ B): every lane.
+        protect: ``()`` int32 lane that is always kept (the warm start of the hysteresis), or None; a value
+            outside 0..B−1 protects none.
+        keep_after: ``()`` int32 k, the iterations every lane runs (may be traced; ≥ ``iters``: no pruning), or
+            None for :func:`prune_iteration`.
 
     Returns:
         ``(x (B, n, 2), iterations (B,), status (B,), f(x) (B,))``; a lane with a non-finite
-        result returns its start and NONFINITE_FALLBACK.
+        result returns its start and NONFINITE_FALLBACK. ``iterations`` is N for kept lanes, k for pruned ones.
     """
     iters = jnp.asarray(iters, jnp.int32)
     lr0 = jnp.asarray(config.learning_rate if learning_rate is None else learning_rate, jnp.float32)
@@ -376,39 +406,67 @@ def _adam_lanes(f, x0: jax.Array, aux, config: PlannerConfig, iters, learning_ra
     opt = optax.scale_by_adam()
     precond = smoothing_preconditioner(x0.shape[1])
     grad = jax.vmap(jax.grad(f), in_axes=(0, None if aux is None else 0))
+    value = jax.vmap(f, in_axes=(0, None if aux is None else 0))
 
-    def body(i, c):
+    def body_of(a):  # the loop closes over the lanes' aux (a loop-carried aux would change the program)
+        return lambda i, c: body(i, c, a)
+
+    def body(i, c, a):
         x, s, step = c
-        u, s_new = opt.update(jnp.einsum("ij,bjd->bid", precond, grad(x, aux)), s, x)
+        n_lanes = x.shape[0]
+        u, s_new = opt.update(jnp.einsum("ij,bjd->bid", precond, grad(x, a)), s, x)
         u = -(lr0 * 0.05 ** (i.astype(jnp.float32) / iters.astype(jnp.float32))) * u
         x_new = x + u
         step_new = jnp.max(jnp.abs(u), axis=(1, 2))
         live = jnp.isfinite(step_new) & jnp.all(jnp.isfinite(x_new), axis=(1, 2))  # a non-finite lane stops
-        keep = lambda new, old: jnp.where(live.reshape((b,) + (1,) * (new.ndim - 1)), new, old) if new.ndim else new
-        s_new = jax.tree_util.tree_map(lambda n_, o_: keep(n_, o_) if n_.ndim and n_.shape[0] == b else n_, s_new, s)
-        return keep(x_new, x), s_new, jnp.where(live, step_new, step)
+        keep_ = lambda new, old: (jnp.where(live.reshape((n_lanes,) + (1,) * (new.ndim - 1)), new, old)
+                                  if new.ndim else new)
+        s_new = jax.tree_util.tree_map(lambda n_, o_: keep_(n_, o_) if n_.ndim and n_.shape[0] == n_lanes else n_,
+                                       s_new, s)
+        return keep_(x_new, x), s_new, jnp.where(live, step_new, step)
 
-    x, _, step = jax.lax.fori_loop(0, iters, body, (x0, opt.init(x0), jnp.full((b,), 1e9, jnp.float32)))
-    fx = jax.vmap(f, in_axes=(0, None if aux is None else 0))(x, aux)
+    carry = (x0, opt.init(x0), jnp.full((b,), 1e9, jnp.float32))
+    if not keep or keep >= b:  # no pruning (keep None or 0, or every lane kept)
+        x, _, step = jax.lax.fori_loop(0, iters, body_of(aux), carry)
+        lane_iters = jnp.broadcast_to(iters, (b,))
+    else:
+        # Successive pruning: every lane runs the first ceil(prune_at · iters) iterations, then only the
+        # `keep` lanes with the lowest f (the protected lane first) run the rest; the others stop there.
+        k = prune_iteration(config, iters) if keep_after is None else jnp.minimum(jnp.asarray(keep_after, jnp.int32),
+                                                                                   iters)
+        x1, s1, step1 = jax.lax.fori_loop(0, k, body_of(aux), carry)
+        f1 = value(x1, aux)
+        score = jnp.where(jnp.isfinite(f1), f1, jnp.inf)
+        if protect is not None:
+            score = jnp.where(jnp.arange(b) == protect, -jnp.inf, score)
+        _, idx = jax.lax.top_k(-score, keep)
+        take = lambda t: jax.tree_util.tree_map(lambda v: v[idx] if v.ndim and v.shape[0] == b else v, t)
+        x2, _, step2 = jax.lax.fori_loop(k, iters, body_of(take(aux)), (x1[idx], take(s1), step1[idx]))
+        x, step = x1.at[idx].set(x2), step1.at[idx].set(step2)
+        lane_iters = jnp.full((b,), k, jnp.int32).at[idx].set(iters)
+    fx = value(x, aux)
     ok = jnp.all(jnp.isfinite(x), axis=(1, 2)) & jnp.isfinite(fx)
     status = jnp.where(~ok, Status.NONFINITE_FALLBACK,
                        jnp.where(step <= config.tol, Status.CONVERGED, Status.MAX_ITERATIONS)).astype(jnp.int32)
-    return jnp.where(ok[:, None, None], x, x0), jnp.broadcast_to(iters, (b,)), status, fx
+    return jnp.where(ok[:, None, None], x, x0), lane_iters, status, fx
 
 
-def _minimise_lanes(f, x0: jax.Array, aux, config: PlannerConfig, iters, learning_rate=None):
+def _minimise_lanes(f, x0: jax.Array, aux, config: PlannerConfig, iters, learning_rate=None, keep=None,
+                    protect=None, keep_after=None):
     """:func:`_minimise` for a ``(B, n, 2)`` batch of starts, ``f(x, a)`` with per-lane ``aux`` (or None).
 
-    Adam with ``loop="fixed"`` (the default) runs :func:`_adam_lanes`; every other combination vmaps
-    :func:`_minimise` over the lanes (L-BFGS's line search and Newton's trust region are per lane).
+    Adam with ``loop="fixed"`` (the default) runs :func:`_adam_lanes`, pruned to ``keep`` lanes with
+    ``protect`` kept; every other combination vmaps :func:`_minimise` over the lanes to the end (L-BFGS's line
+    search and Newton's trust region are per lane) and ignores ``keep``.
     """
     if config.optimizer == "adam" and config.loop == "fixed":
-        return _adam_lanes(f, x0, aux, config, iters, learning_rate)
+        return _adam_lanes(f, x0, aux, config, iters, learning_rate, keep, protect, keep_after)
     one = lambda x, a: _minimise(lambda y: f(y, a), x, config, iters, learning_rate)
     return jax.vmap(one, in_axes=(0, None if aux is None else 0))(x0, aux)
 
 
-def solve_lanes(f, x0: jax.Array, aux, params, config: PlannerConfig, iters, learning_rate=None):
+def solve_lanes(f, x0: jax.Array, aux, params, config: PlannerConfig, iters, learning_rate=None, *, keep=None,
+                protect=None, keep_after=None):
     r"""Minimise ``f(x, a_b, p)`` over every lane b; the result's derivatives are those of the minimiser.
 
     The solve itself is :func:`_minimise_lanes`. With ``config.derivative == "implicit"`` (default) its
@@ -438,29 +496,34 @@ def solve_lanes(f, x0: jax.Array, aux, params, config: PlannerConfig, iters, lea
         params: Pytree shared by every lane (the scene, the weights, the expected paths).
         config: Static config.
         iters: Iterations (may be traced). learning_rate: as :func:`_minimise_lanes` (no tangent).
+        keep: Static lanes kept after ``config.prune_at`` of the iterations (:func:`_adam_lanes`), or None.
+        protect: ``()`` int32 lane always kept, or None (no tangent).
+        keep_after: ``()`` int32 iterations before the pruning, or None (:func:`prune_iteration`; no tangent).
 
     Returns:
         ``(x (B, n, 2), iterations (B,), status (B,), f(x) (B,))`` as :func:`_minimise_lanes`.
     """
     if config.derivative == "unrolled":
-        return _minimise_lanes(lambda x, a: f(x, a, params), x0, aux, config, iters, learning_rate)
+        return _minimise_lanes(lambda x, a: f(x, a, params), x0, aux, config, iters, learning_rate, keep, protect,
+                               keep_after)
     lr = jnp.asarray(config.learning_rate if learning_rate is None else learning_rate, jnp.float32)
-    return _implicit_solve(f, config, x0, aux, params, jnp.asarray(iters, jnp.int32), lr)
+    return _implicit_solve(f, config, keep, x0, aux, params, jnp.asarray(iters, jnp.int32), lr, protect, keep_after)
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0, 1))
-def _implicit_solve(f, config, x0, aux, params, iters, lr):
-    return _minimise_lanes(lambda x, a: f(x, a, params), jax.lax.stop_gradient(x0), aux, config, iters, lr)
+@partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2))
+def _implicit_solve(f, config, keep, x0, aux, params, iters, lr, protect, keep_after):
+    return _minimise_lanes(lambda x, a: f(x, a, params), jax.lax.stop_gradient(x0), aux, config, iters, lr,
+                           keep, protect, keep_after)
 
 
 #: Floor of |λ| in :func:`solve_lanes`'s implicit tangent, relative to the largest |λ|.
 IMPLICIT_EIG_FLOOR = 1e-3
 
 
-def _implicit_solve_jvp(f, config, primals, tangents):
-    x0, aux, params, iters, lr = primals
-    _, daux, dparams, _, _ = tangents
-    out = _implicit_solve(f, config, x0, aux, params, iters, lr)
+def _implicit_solve_jvp(f, config, keep, primals, tangents):
+    x0, aux, params, iters, lr, protect, keep_after = primals
+    _, daux, dparams, _, _, _, _ = tangents
+    out = _implicit_solve(f, config, keep, x0, aux, params, iters, lr, protect, keep_after)
     x, its, status, fx = out
     ok = status != Status.NONFINITE_FALLBACK
     # Only the inputs with a tangent are linearised: the rest (symbolic zeros: the map grid, the masks, the
@@ -592,7 +655,7 @@ def reseed_duplicates(lanes: jax.Array, fresh: jax.Array, keep: jax.Array) -> ja
 
 def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config: PlannerConfig,
                      warm_path: jax.Array | None = None, iters=None, *, warm_lanes: jax.Array | None = None,
-                     warm_lane: jax.Array | None = None, learning_rate=None) -> Plan:
+                     warm_lane: jax.Array | None = None, learning_rate=None, prune_after=None) -> Plan:
     r"""Minimise C_LA (Eq. 8) from every start (vmapped) and keep the best.
 
     .. math:: \xi^* = \arg\min_\xi\ C_{Task}(\xi) + \lambda_{sim} C_{Sim}(\xi) + \lambda_{fov} C_{FOV}(\xi)
@@ -601,6 +664,9 @@ def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config
     are finite and collision-free (any start if none is). The warm start wins
     ties within ``config.switch_margin`` (relative), so the robot does not hop
     between homotopies (sides of an obstacle, bends) from one replan to the next.
+    With ``config.prune_keep`` (default 0: off) only that many lanes, the warm one and those of lowest C_LA
+    after ``config.prune_at`` of the iterations, run the rest (:func:`_adam_lanes`): starts that cannot win stop
+    early. ``prune_after`` sets that iteration (:func:`plan_step`: cold plans only, unless ``config.prune_warm``).
 
     Two ways to warm-start:
 
@@ -620,6 +686,8 @@ def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config
         warm_lane: ``()`` int32 lane of the hysteresis, or -1 for none (default: the ``warm_path`` lane
             if given, else none).
         learning_rate: Adam's initial step size, m (default ``config.learning_rate``; may be traced).
+        prune_after: ``()`` int32 iterations every lane runs before the pruning (may be traced), or None: a cold
+            plan's (:func:`prune_iteration`). Only with ``config.prune_keep``.
 
     Returns:
         Plan (``expected_paths`` = ``expected``; ``candidates`` every lane's path).
@@ -636,7 +704,9 @@ def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config
         return costs.legible_cost(_with_robot(sc, x), sc, w, c, config)
 
     xs, its, sts, scores = solve_lanes(f_of, starts[:, 1:], None, (scene, weights, ctx), config,
-                                       config.legible_iters if iters is None else iters, learning_rate)
+                                       config.legible_iters if iters is None else iters, learning_rate,
+                                       keep=config.prune_keep, keep_after=prune_after,
+                                       protect=None if not config.prune_keep or warm_lane is None else warm_lane)
     paths = jax.vmap(lambda xi: _with_robot(scene, xi))(xs)
     clears = jax.vmap(lambda p: costs.min_clearance(p, scene, config))(paths)
     finite = jnp.isfinite(scores) & (sts != Status.NONFINITE_FALLBACK)
@@ -689,7 +759,8 @@ def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expecte
     previous solution, and with ``warm_candidates`` every legible lane from its own previous result
     (``config.warm_start == "lanes"``; duplicates reseeded, :func:`reseed_duplicates`), shifted by ``elapsed``. The counts are traced
     values, so warm and cold steps share one compiled program. A robot that has :func:`stalled` short
-    of its goal gets a cold step even when ``has_warm``.
+    of its goal gets a cold step even when ``has_warm``. With ``config.prune_keep`` the legible starts of a cold
+    step (and of a warm one with ``config.prune_warm``) are pruned after :func:`prune_iteration` iterations.
 
     Args:
         scene: Scene (robot at its current state).
@@ -718,16 +789,18 @@ def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expecte
     lr = jnp.where(has_warm, config.warm_learning_rate, config.learning_rate)
     expected, exp_status = predict_expected_paths(scene, weights, config, init_exp, iters=task_cap,
                                                   learning_rate=lr)
+    prune_after = prune_iteration(config, legible_cap, has_warm) if config.prune_keep else None
     if warm_candidates is None or config.warm_start == "path":
         warm = jnp.where(has_warm, shift_path(warm_path, steps, scene.robot_xy), expected[scene.target])
         plan = optimize_legible(scene, weights, expected, config, warm_path=warm, iters=legible_cap,
-                                warm_lane=jnp.where(has_warm, config.n_starts, -1), learning_rate=lr)
+                                warm_lane=jnp.where(has_warm, config.n_starts, -1), learning_rate=lr,
+                                prune_after=prune_after)
     else:
         fresh = legible_starts(scene, expected, config)
         keep = jnp.clip(jnp.asarray(warm_start, jnp.int32), 0, config.n_starts - 1)
         lanes = jnp.where(has_warm, reseed_duplicates(shift(warm_candidates), fresh, keep), fresh)
         plan = optimize_legible(scene, weights, expected, config, iters=legible_cap, warm_lanes=lanes,
-                                warm_lane=jnp.where(has_warm, keep, -1), learning_rate=lr)
+                                warm_lane=jnp.where(has_warm, keep, -1), learning_rate=lr, prune_after=prune_after)
     exp_bad = jnp.any((exp_status == Status.NONFINITE_FALLBACK) & scene.goal_mask)
     status = jnp.where(exp_bad, Status.NONFINITE_FALLBACK, plan.status).astype(jnp.int32)
     return plan._replace(status=status)

@@ -282,6 +282,17 @@ class PlannerConfig:
         n_starts: Number of starts for the legible optimiser (odd: the target's path ± offsets).
         start_offset: Lateral offset between starts at mid-horizon, m.
         switch_margin: Relative cost margin by which a fresh start must beat the warm start to replace it.
+        prune_keep: Successive pruning of the legible starts in a cold plan (0, the default: off). After
+            ``prune_at`` of the iterations only this many lanes, the warm start and those of lowest C_LA, go on;
+            the others stop there, so starts that cannot win cost a quarter (:func:`legibot_jax.optimize._adam_lanes`).
+            A kept lane's iterates are the unpruned planner's, so the plan is the same whenever its start is kept.
+            It pays where lanes cost arithmetic, in batches of cold plans (open-loop sweeps), and adds a
+            second loop to the program (its compile). Only Adam's ``loop = "fixed"`` prunes; the other
+            optimisers and loops ignore it.
+        prune_at: Fraction of each pruned optimisation's iterations that every lane runs, in (0, 1] (default
+            0.25: 20 of a cold plan's 80).
+        prune_warm: Prune warm replans too (default False): 5 of their 20 iterations with ``prune_at = 0.25``.
+            Closed-loop rollouts then run faster, at a cost in legibility measured in the README.
         vis_sharpness: Sharpness k of the visibility surrogate σ(k(θ_fov/2 − |θ_dev|)), 1/rad.
         h_floor: Floor of d(q, G) in h(q) = d(q, G*) / max(d(q, G), h_floor), m.
         sim_reference: Direction C_Sim compares the robot's velocity with: "goal" (default: the straight
@@ -332,6 +343,9 @@ class PlannerConfig:
     n_starts: int = 5
     start_offset: float = 0.5
     switch_margin: float = 0.05
+    prune_keep: int = 0
+    prune_at: float = 0.25
+    prune_warm: bool = False
     vis_sharpness: float = 80.0
     h_floor: float = 0.3
     sim_reference: str = "goal"
@@ -372,6 +386,14 @@ class PlannerConfig:
                 raise InputError(f"planner.{name}", "a positive integer", v)
             if name in PLANNER_MAXIMA and v > PLANNER_MAXIMA[name]:
                 raise InputError(f"planner.{name}", f"an integer ≤ {PLANNER_MAXIMA[name]} (its documented maximum)", v)
+        k = self.prune_keep
+        if not isinstance(k, int) or isinstance(k, bool) or k < 0:
+            raise InputError("planner.prune_keep", "an integer ≥ 0 (the legible lanes kept; 0: no pruning)", k)
+        if not isinstance(self.prune_warm, bool):
+            raise InputError("planner.prune_warm", "true or false", self.prune_warm)
+        if (not isinstance(self.prune_at, (int, float)) or isinstance(self.prune_at, bool)
+                or not 0 < self.prune_at <= 1):
+            raise InputError("planner.prune_at", "a number in (0, 1] (a fraction of the iterations)", self.prune_at)
         if not isinstance(self.switch_margin, (int, float)) or not 0 <= self.switch_margin < 1:
             raise InputError("planner.switch_margin", "a number in [0, 1)", self.switch_margin)
         for name in ("dt", "learning_rate", "warm_learning_rate", "tol", "start_offset", "vis_sharpness", "h_floor",

@@ -225,6 +225,58 @@ def test_warm_iteration_cap_bounds_warm_replans_only():
     assert np.all(np.isfinite(np.asarray(warm.path)))
 
 
+def test_lane_pruning_runs_the_best_lanes_and_the_protected_one_to_the_end():
+    """optimize._adam_lanes with keep: every lane for ceil(prune_at · iters), then only the keep lowest (the
+    protected lane always among them); the kept lanes follow the same iterates as without pruning."""
+    from legibot_jax.optimize import _adam_lanes
+
+    cfg = lj.PlannerConfig(prune_at=0.25, tol=1e-12)
+    centre = jnp.array([0.0, 1.0, 2.0, 3.0, 4.0], jnp.float32)  # lane b's minimum is at c_b, of value 10·c_b
+
+    def f(x, c):
+        return jnp.sum((x - c) ** 2) + 10.0 * c
+
+    x0 = jnp.zeros((5, 6, 2), jnp.float32)
+    x, its, st, fx = _adam_lanes(f, x0, centre, cfg, 40, 0.1, keep=2, protect=jnp.int32(4))
+    assert np.asarray(its).tolist() == [40, 10, 10, 10, 40]  # lane 0 is the best, lane 4 the protected worst
+    full, its_full, _, fx_full = _adam_lanes(f, x0, centre, cfg, 40, 0.1)
+    assert np.asarray(its_full).tolist() == [40] * 5
+    np.testing.assert_allclose(np.asarray(x)[[0, 4]], np.asarray(full)[[0, 4]], rtol=1e-6, atol=1e-6)
+    pruned = np.abs(np.asarray(x)[1:4] - np.asarray(centre)[1:4, None, None]).max()
+    assert pruned > np.abs(np.asarray(full)[1:4] - np.asarray(centre)[1:4, None, None]).max()  # stopped short
+    assert np.all(np.isfinite(np.asarray(fx))) and np.all(np.asarray(st) != Status.NONFINITE_FALLBACK)
+    none, its_none, _, _ = _adam_lanes(f, x0, centre, cfg, 40, 0.1, keep=2, protect=jnp.int32(-1))
+    assert np.asarray(its_none).tolist() == [40, 40, 10, 10, 10]  # no protected lane: the two lowest
+
+
+def test_a_pruned_cold_plan_is_the_unpruned_plan_when_its_start_is_kept():
+    """prune_keep = 2: the winning lane ran the full count with the unpruned iterates, so the plan is the same
+    path bit for bit (fig5: the start that passes the obstacle on the far side wins in both); warm replans
+    prune only with prune_warm (optimize.prune_iteration)."""
+    from legibot_jax.optimize import prune_iteration
+
+    scn = lj.load_scenario("fig5-obstacle")
+    cfg = scn.config.replace(horizon=12, task_iters=40, legible_iters=40, warm_iters=12)
+    assert cfg.prune_keep == 0  # off by default
+    pruned = cfg.replace(prune_keep=2)
+    a = lj.plan_to_numpy(lj.LegibilityPlanner(pruned).plan(scn.build_scene(cfg), scn.weights))
+    b = lj.plan_to_numpy(lj.LegibilityPlanner(cfg).plan(scn.build_scene(cfg), scn.weights))
+    assert int(a.start) == int(b.start) and int(a.iterations) == cfg.legible_iters
+    np.testing.assert_array_equal(a.path, b.path)
+    assert np.all(np.isfinite(a.candidates)) and not np.array_equal(a.candidates, b.candidates)  # others stopped
+    assert int(prune_iteration(pruned, 40)) == 10 and int(prune_iteration(pruned, 12, jnp.asarray(True))) == 12
+    assert int(prune_iteration(pruned.replace(prune_warm=True), 12, jnp.asarray(True))) == 3
+
+
+def test_lane_pruning_options_are_validated():
+    for kw, field in ((dict(prune_keep=-1), "planner.prune_keep"), (dict(prune_keep=1.5), "planner.prune_keep"),
+                      (dict(prune_keep=True), "planner.prune_keep"), (dict(prune_at=0.0), "planner.prune_at"),
+                      (dict(prune_at=1.5), "planner.prune_at"), (dict(prune_warm=1), "planner.prune_warm")):
+        with pytest.raises(lj.InputError, match=field):
+            lj.PlannerConfig(**kw)
+    assert lj.PlannerConfig(optimizer="lbfgs", prune_keep=2).prune_keep == 2  # documented: only Adam's fixed loop prunes
+
+
 def test_a_stalled_robot_gets_a_cold_replan():
     """At rest, short of the goal: the warm start is ignored and the full cold count runs (optimize.stalled)."""
     from legibot_jax.optimize import stalled
