@@ -10,10 +10,10 @@ same scenes: the expected paths are predicted once (the old configuration) and e
   then only the 2 lanes of lowest C_LA; ``--against new`` compares it with the default instead of with **old**;
 * **newton** (``--newton``) — the damped-Newton reference, 20 iterations.
 
-Prints, for each solver against the reference (``--against``, default the old one), the share of scenes where its final surrogate C_LA is equal or
-lower within a relative tolerance ``--rtol`` (default 1e-3, i.e. 0.1 %) and strictly (rtol = 0), the
-median and worst cost ratio, and the iterations of the winning start (median and p95; the fixed loop
-always runs its cap).
+Prints, for each solver against the reference (``--against``, default the old one), the share of scenes where
+its final surrogate C_LA is equal or lower within a relative tolerance ``--rtol`` (default 1e-3, i.e. 0.1 %),
+strictly (rtol = 0) and bit for bit, the median and worst cost ratio, and the iterations of the winning start
+(median and p95; the fixed loop always runs its cap).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from legibot_jax.types import make_weights
 
 
 def configs(newton: bool = False, newton_iters: int = 20, keep: int = 2) -> dict:
-    """name → PlannerConfig of the solvers compared (the first is the reference)."""
+    """name → PlannerConfig of the solvers compared; ``keep`` is the pruned solver's ``prune_keep``."""
     base = FUZZ_CONFIG.replace(optimizer="adam", task_iters=80, legible_iters=80, warm_iters=20)
     out = {"old": base.replace(loop="while", warm_iters=80), "new": base, "pruned": base.replace(prune_keep=keep)}
     if newton:
