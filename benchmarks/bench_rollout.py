@@ -102,6 +102,12 @@ def _reduction_clearance():
         obstacles.circle_distance, obstacles.min_last, safety.min_last = saved
 
 
+def _keep_fastest(best: dict, key: str, timing: dict) -> None:
+    """``best[key] = timing`` if it is the first or the fastest (rollouts per second) so far."""
+    if key not in best or timing["plans_per_s"] > best[key]["plans_per_s"]:
+        best[key] = timing
+
+
 def _clearance_pair(batch: int, rounds: int) -> tuple[dict, dict]:
     """Rollouts/s with the clearance kernels before and after, compiled in one process and timed alternately.
 
@@ -137,9 +143,7 @@ def _clearance_pair(batch: int, rounds: int) -> tuple[dict, dict]:
     best = {}
     for _ in range(rounds):
         for which in ("before", "after"):
-            _, t = run(which)
-            if which not in best or t["plans_per_s"] > best[which]["plans_per_s"]:
-                best[which] = t
+            _keep_fastest(best, which, run(which)[1])
     for t, first in ((best["before"], t_before), (best["after"], t_after)):
         t["same_trajectories"], t["first_batch_s"] = same, first["first_batch_s"]  # the compile's batch
     return best["before"], best["after"]
@@ -207,9 +211,7 @@ def run() -> list[dict]:
             best = {}
             for _ in range(int(os.environ.get("LEGIBOT_BENCH_ROUNDS", "2"))):
                 for k, kw in (("default", {}), ("pruned", PRUNED)):
-                    t = _rollout_rate(b, kw)
-                    if k not in best or t["plans_per_s"] > best[k]["plans_per_s"]:
-                        best[k] = t
+                    _keep_fastest(best, k, _rollout_rate(b, kw))
             rows.append(_rate_row(best["default"], "closed-loop rollouts, the default (every lane to the end)", machine))
             r = best["pruned"]
             rows.append(_rate_row(r, "closed-loop rollouts, prune_keep = 2, prune_warm = true", machine))

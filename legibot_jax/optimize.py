@@ -409,21 +409,20 @@ def _adam_lanes(f, x0: jax.Array, aux, config: PlannerConfig, iters, learning_ra
     value = jax.vmap(f, in_axes=(0, None if aux is None else 0))
 
     def body_of(a):  # the loop closes over the lanes' aux (a loop-carried aux would change the program)
-        return lambda i, c: body(i, c, a)
-
-    def body(i, c, a):
-        x, s, step = c
-        n_lanes = x.shape[0]
-        u, s_new = opt.update(jnp.einsum("ij,bjd->bid", precond, grad(x, a)), s, x)
-        u = -(lr0 * 0.05 ** (i.astype(jnp.float32) / iters.astype(jnp.float32))) * u
-        x_new = x + u
-        step_new = jnp.max(jnp.abs(u), axis=(1, 2))
-        live = jnp.isfinite(step_new) & jnp.all(jnp.isfinite(x_new), axis=(1, 2))  # a non-finite lane stops
-        keep_ = lambda new, old: (jnp.where(live.reshape((n_lanes,) + (1,) * (new.ndim - 1)), new, old)
-                                  if new.ndim else new)
-        s_new = jax.tree_util.tree_map(lambda n_, o_: keep_(n_, o_) if n_.ndim and n_.shape[0] == n_lanes else n_,
-                                       s_new, s)
-        return keep_(x_new, x), s_new, jnp.where(live, step_new, step)
+        def body(i, c):
+            x, s, step = c
+            n_lanes = x.shape[0]
+            u, s_new = opt.update(jnp.einsum("ij,bjd->bid", precond, grad(x, a)), s, x)
+            u = -(lr0 * 0.05 ** (i.astype(jnp.float32) / iters.astype(jnp.float32))) * u
+            x_new = x + u
+            step_new = jnp.max(jnp.abs(u), axis=(1, 2))
+            live = jnp.isfinite(step_new) & jnp.all(jnp.isfinite(x_new), axis=(1, 2))  # a non-finite lane stops
+            live_only = lambda new, old: (jnp.where(live.reshape((n_lanes,) + (1,) * (new.ndim - 1)), new, old)
+                                          if new.ndim else new)
+            s_new = jax.tree_util.tree_map(lambda n_, o_: live_only(n_, o_) if n_.ndim and n_.shape[0] == n_lanes
+                                           else n_, s_new, s)
+            return live_only(x_new, x), s_new, jnp.where(live, step_new, step)
+        return body
 
     carry = (x0, opt.init(x0), jnp.full((b,), 1e9, jnp.float32))
     if not keep or keep >= b:  # no pruning (keep None or 0, or every lane kept)
@@ -706,7 +705,7 @@ def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config
     xs, its, sts, scores = solve_lanes(f_of, starts[:, 1:], None, (scene, weights, ctx), config,
                                        config.legible_iters if iters is None else iters, learning_rate,
                                        keep=config.prune_keep, keep_after=prune_after,
-                                       protect=None if not config.prune_keep or warm_lane is None else warm_lane)
+                                       protect=warm_lane if config.prune_keep else None)
     paths = jax.vmap(lambda xi: _with_robot(scene, xi))(xs)
     clears = jax.vmap(lambda p: costs.min_clearance(p, scene, config))(paths)
     finite = jnp.isfinite(scores) & (sts != Status.NONFINITE_FALLBACK)
