@@ -20,7 +20,9 @@ Environment:
         braking steps as reductions) beside today's, checks that both give the same trajectories bit for bit, and
         times the two alternately (LEGIBOT_BENCH_ROUNDS rounds of two batches each, default 3); "prune" times the
         default beside successive pruning in every replan (``prune_keep = 2, prune_warm = true``), alternated
-        (LEGIBOT_BENCH_ROUNDS rounds, default 2, best of each), and the sweep row projects the pruned rate.
+        (LEGIBOT_BENCH_ROUNDS rounds, default 2, best of each), and the sweep row projects the pruned rate; "form"
+        does the same for the previous default objective (``sim_form = "default"``) beside today's (the belief
+        form with its detour budget).
     LEGIBOT_BENCH_HOST_DEVICES: split the CPU into this many XLA host devices
         (``--xla_force_host_platform_device_count``, set before jax is imported) and shard every batch across
         them (the sweep's ``shard_map``); default 1.
@@ -38,6 +40,13 @@ import time
 SCENARIO = "restaurant-s1-target0"
 #: The planner fields of LEGIBOT_BENCH_PAIR=prune: successive pruning of the legible starts in every replan.
 PRUNED = {"prune_keep": 2, "prune_warm": True}
+#: LEGIBOT_BENCH_PAIR values that alternate two planner configs: ``{pair: ((label, fields), (label, fields))}``; the
+#: projected sweep row uses the second one's rate.
+ALTERNATED = {
+    "prune": (("the default (every lane to the end)", {}), ("prune_keep = 2, prune_warm = true", PRUNED)),
+    "form": (('sim_form = "default" (the default until 2026-12-24)', {"sim_form": "default"}),
+             ('the default: sim_form = "belief", belief_budget = 0.18', {})),
+}
 TUNE_SCENARIO = "restaurant-s2-target0"
 TUNE_TARGET = 0.9
 HOST_DEVICES = int(os.environ.get("LEGIBOT_BENCH_HOST_DEVICES", "1"))
@@ -207,14 +216,15 @@ def run() -> list[dict]:
         if pair == "goals":
             r0 = _rollout_rate(b, {"max_goals": 4})
             rows.append(_rate_row(r0, "before: closed-loop rollouts with 4 goal slots", machine))
-        if pair == "prune":  # the default, then pruned warm replans (PlannerConfig.prune_warm), alternated
+        if pair in ALTERNATED:  # the default beside another planner config, alternated round by round
+            (label0, kw0), (label1, kw1) = ALTERNATED[pair]
             best = {}
             for _ in range(int(os.environ.get("LEGIBOT_BENCH_ROUNDS", "2"))):
-                for k, kw in (("default", {}), ("pruned", PRUNED)):
+                for k, kw in ((label0, kw0), (label1, kw1)):
                     _keep_fastest(best, k, _rollout_rate(b, kw))
-            rows.append(_rate_row(best["default"], "closed-loop rollouts, the default (every lane to the end)", machine))
-            r = best["pruned"]
-            rows.append(_rate_row(r, "closed-loop rollouts, prune_keep = 2, prune_warm = true", machine))
+            rows.append(_rate_row(best[label0], f"closed-loop rollouts, {label0}", machine))
+            r = best[label1]
+            rows.append(_rate_row(r, f"closed-loop rollouts, {label1}", machine))
             continue
         if pair == "clearance":
             r0, r = _clearance_pair(b, int(os.environ.get("LEGIBOT_BENCH_ROUNDS", "3")))

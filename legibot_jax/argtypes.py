@@ -111,7 +111,7 @@ OBJECTIVE_FLAGS = {"sim_form": "--sim-form", "observers": "--observers"}
 def add_objective_args(p: argparse.ArgumentParser) -> None:
     """``--sim-form`` and ``--observers`` (the scenario's ``[planner]`` values otherwise)."""
     p.add_argument("--sim-form", metavar="FORM", help=f"C_Sim form: {', '.join(SIM_FORMS)} "
-                   "(default: the scenario's planner.sim_form, else default)")
+                   "(default: the scenario's planner.sim_form, else belief)")
     p.add_argument("--observers", metavar="WHO", help=f"who must read the intent: {', '.join(OBSERVER_SETS)} "
                    "(default: the scenario's planner.observers, else target)")
 

@@ -221,7 +221,7 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
         step = step + jnp.sum(jnp.where(others[:, None], v_all * wrong, 0.0), axis=0) / jnp.maximum(jnp.sum(others), 1)
     gate = cp.travel_gate(q, scene, exact)
     scale = config.belief_scale
-    if config.belief_budget is not None:  # s_b: fade out as the delivery's detour reaches its budget
-        x = jnp.clip((config.belief_budget - scene.detour) / BUDGET_FADE, 0.0, 1.0)
+    if config.budget is not None:  # s_b: fade out as the delivery's detour reaches its budget
+        x = jnp.clip((config.budget - scene.detour) / BUDGET_FADE, 0.0, 1.0)
         scale = scale * x * x * (3.0 - 2.0 * x)
     return scale * cp.walker_gate(scene, ctx.expected[scene.target], config) * jnp.sum(gate * step)

@@ -114,6 +114,10 @@ class RolloutConfig:
             cost or gradient, but every slot is computed in every iteration of every lane, and on a CPU the
             clearance terms' cost grows with C (README, rollout speed: 16 → 4 slots is about 3× per replan).
             None keeps ``planner.max_circles``. A scene with more discs raises a CapacityError naming it.
+        route_cells: ``(H, W)`` capacity of :attr:`RolloutScene.route_field` (the belief budget's geodesic grid,
+            0.1 m cells: 25.6 m × 25.6 m by default). Every scene's grid is padded to it, so that scenes of any
+            size within it share one compiled rollout; a larger one raises a CapacityError naming it. None:
+            each scene's own size (then a new size recompiles).
     """
 
     planner: PlannerConfig
@@ -136,6 +140,7 @@ class RolloutConfig:
     safety_scales: tuple = SAFETY_SCALES
     record_plans: bool = False
     circle_slots: int | None = 4
+    route_cells: tuple | None = (256, 256)
 
     def __post_init__(self):
         if not isinstance(self.planner, PlannerConfig):
@@ -153,6 +158,10 @@ class RolloutConfig:
         cs = self.circle_slots
         if cs is not None and (isinstance(cs, bool) or not isinstance(cs, int) or cs < self.max_people):
             raise InputError("rollout.circle_slots", f"None or an integer ≥ max_people ({self.max_people})", cs)
+        rc = self.route_cells
+        if rc is not None and (not isinstance(rc, tuple) or len(rc) != 2 or
+                               not all(isinstance(v, int) and not isinstance(v, bool) and v >= 2 for v in rc)):
+            raise InputError("rollout.route_cells", "None or two integers ≥ 2 (H, W)", rc)
         if not isinstance(self.record_plans, bool):
             raise InputError("rollout.record_plans", "true or false", self.record_plans)
         if not isinstance(self.safety, bool):
@@ -225,8 +234,9 @@ class RolloutScene(NamedTuple):
         map_origin: ``(2,)`` world xy of the map grid's cell (0, 0) centre.
         map_resolution: ``()`` its cell size, m.
         route_field: ``(Hr, Wr)`` with ``planner.belief_budget``: the geodesic cost-to-go of G* at the cell
-            centres of the scenario's :class:`~legibot_jax.geodesic.GeodesicField` (the planner node's), m;
-            :func:`stack` pads it to the batch's largest shape. Without a budget a 2 × 2 placeholder.
+            centres of the scenario's :class:`~legibot_jax.geodesic.GeodesicField` (the planner node's), m,
+            padded (edge values) to :attr:`RolloutConfig.route_cells`; with ``route_cells = None`` its own size,
+            and :func:`stack` pads it to the batch's largest shape. Without a budget a 2 × 2 placeholder.
         route_origin: ``(2,)`` world xy of its cell (0, 0) centre.
         route_resolution: ``()`` its cell size, m.
         route_size: ``(2,)`` int32 its own ``(Wr, Hr)`` (before any padding).
@@ -440,11 +450,18 @@ def rollout_scene(scenario: Scenario, config: RolloutConfig, *, max_time: float 
         map_sdf, map_origin, map_res = np.asarray(sdf), np.asarray(origin).reshape(2), float(res)
     else:
         map_sdf, map_origin, map_res = np.full((2, 2), NO_MAP), np.zeros(2), 1.0
-    if cfg.belief_budget is not None:  # the planner node's detour, on the same field (stack.nodes.PlannerNode.detour)
+    if cfg.budget is not None:  # the planner node's detour, on the same field (stack.nodes.PlannerNode.detour)
         field = geodesic_field(scenario)
         route = field.dist[scenario.target_index]
+        own = route.shape
+        if config.route_cells is not None:  # one shape for every scene: no recompiles (read within route_size)
+            cap = config.route_cells
+            if route.shape[0] > cap[0] or route.shape[1] > cap[1]:
+                raise CapacityError("rollout.route_cells", f"a geodesic grid of at most {cap} cells (H, W) at "
+                                    f"{field.resolution} m; raise rollout.route_cells", route.shape)
+            route = np.pad(route, [(0, cap[0] - route.shape[0]), (0, cap[1] - route.shape[1])], mode="edge")
         route_kw = dict(route_field=f32(route), route_origin=f32(field.origin), route_resolution=f32(field.resolution),
-                        route_size=jnp.asarray([route.shape[1], route.shape[0]], jnp.int32),
+                        route_size=jnp.asarray([own[1], own[0]], jnp.int32),
                         route_length=f32(field(np.asarray(scenario.robot.xy, float)[None])[0, scenario.target_index]
                                          - scenario.robot.arrive_distance))
     else:
@@ -662,7 +679,7 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
         live = ~c.done
         t = c.k.astype(f32) * f32(dt_c)
         scene = planner_scene(rs, t, c.xy, c.yaw, _vel_world(c.yaw, c.base_cmd))
-        if pc.belief_budget is not None:  # the delivery's detour so far, as the planner node tracks it
+        if pc.budget is not None:  # the delivery's detour so far, as the planner node tracks it
             d2 = jnp.sum((c.xy - c.last_xy) ** 2)
             driven = c.driven + jnp.where(live & (d2 > 0), jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
             left = field_at(rs.route_field[None], rs.route_origin, rs.route_resolution, c.xy[None], rs.route_size,

@@ -213,6 +213,9 @@ def make_weights(**overrides: float) -> Weights:
 #: Newton needs ~15–20 iterations where Adam needs ~80, each ~5 gradients' worth.
 DEFAULT_ITERS = {"adam": (80, 80, 20), "lbfgs": (80, 80, 80), "newton": (20, 20, 12)}
 
+#: ε of the belief form's detour budget by default (``PlannerConfig.belief_budget``): chosen on the random tuning
+#: range (seed 2000) among 0.12, 0.18 and 0.25 (README, "The belief form's detour budget").
+BELIEF_BUDGET = 0.18
 #: Values of ``PlannerConfig.sim_form``: the C_Sim the planner optimises (README, Parameters).
 SIM_FORMS = ("default", "paper", "belief")
 #: Values of ``PlannerConfig.observers``: who must read the robot's intent.
@@ -303,19 +306,23 @@ class PlannerConfig:
             still costs the most but no longer steers the robot away from the unintended tables: 100 %
             arrival on both random seed ranges against 88-94 % with "path"; README, "Generalisation") or
             "path" (at each waypoint, h(q_t), the previous default).
-        sim_form: Which C_Sim the planner optimises (:mod:`legibot_jax.legibility_objectives`): "default"
-            (:func:`legibot_jax.costs.sim_cost`, the paper's Eq. 2/7 with this project's departures), "paper"
-            (Eq. 2/3/7 literally, with Eq. 6's C_FOV) or "belief" (the FOV-gated observer's own belief).
+        sim_form: Which C_Sim the planner optimises (:mod:`legibot_jax.legibility_objectives`): "belief"
+            (default since 2026-12-24: the FOV-gated observer's own belief, with its detour budget; chosen on the
+            random tuning range, README "The belief form is the default"), "default" (:func:`legibot_jax.costs.sim_cost`,
+            the paper's Eq. 2/7 with this project's departures; the default until then) or "paper" (Eq. 2/3/7
+            literally, with Eq. 6's C_FOV).
         observers: Who must read the robot's intent: "target" (O* only, as in the paper) or "all" (also
             every other diner who sees the robot must read that it is not coming to them).
         belief_scale: κ of the "belief" form: the cost of a step that leaves the observer no belief in G*.
         belief_cap: c of the "belief" form, in (0, 1]: a step costs only the shortfall of P(G*) below c
             (1: no cap).
-        belief_budget: ε of the "belief" form's detour budget, or None (default: no budget). The form's
-            weight fades (smoothstep) from full at a detour of ε − 0.05 to 0 at ε, where the detour is the
-            scene's :attr:`Scene.detour`: (distance driven since the delivery began + geodesic distance still
-            to go) / geodesic distance from the origin − 1, which the planner node and the JAX rollout track.
-            Legibility then stops spending path once the delivery has spent its budget.
+        belief_budget: ε of the "belief" form's detour budget (default :data:`BELIEF_BUDGET` = 0.18), or None
+            (``false`` in TOML): no budget. The form's weight fades (smoothstep) from full at a detour of ε − 0.05
+            to 0 at ε, where the detour is the scene's :attr:`Scene.detour`: (distance driven since the delivery
+            began + geodesic distance still to go) / geodesic distance from the origin − 1, which the planner
+            node and the JAX rollout track. Legibility then stops spending path once the delivery has spent its
+            budget. The other forms have no budget (:attr:`budget` is None): they ignore the default, and any
+            other value is an InputError.
         max_goals: Goal capacity G.
         max_observers: Observer capacity O.
         max_circles: Circle capacity C: moving people (static circles go to the grid).
@@ -350,11 +357,11 @@ class PlannerConfig:
     h_floor: float = 0.3
     sim_reference: str = "goal"
     unseen_h: str = "start"
-    sim_form: str = "default"
+    sim_form: str = "belief"
     observers: str = "target"
     belief_scale: float = 4.0
     belief_cap: float = 0.6
-    belief_budget: float | None = None
+    belief_budget: float | None = BELIEF_BUDGET
     max_goals: int = 4
     max_observers: int = 4
     max_circles: int = 16
@@ -421,11 +428,15 @@ class PlannerConfig:
                 or not 0 < self.belief_cap <= 1):
             raise InputError("planner.belief_cap", "a number in (0, 1]", self.belief_cap)
         b = self.belief_budget
+        if b is False:  # TOML has no null: `belief_budget = false` is no budget
+            b = None
         if b is not None:
             if isinstance(b, bool) or not isinstance(b, (int, float)) or not 0 < b <= 10:
-                raise InputError("planner.belief_budget", "None or a number in (0, 10] (a fraction of the route)", b)
-            if self.sim_form != "belief":
+                raise InputError("planner.belief_budget", "false/None or a number in (0, 10] (a fraction of the route)",
+                                 b)
+            if self.sim_form != "belief" and b != BELIEF_BUDGET:  # the default is the belief form's: ignored
                 raise InputError("planner.belief_budget", 'None unless planner.sim_form = "belief"', b)
+        object.__setattr__(self, "belief_budget", b)
         check_kinematics(self.kinematics)
         gs = tuple(self.grid_shape)
         if len(gs) != 2 or not all(isinstance(g, int) and g >= 1 for g in gs):
@@ -434,6 +445,11 @@ class PlannerConfig:
             raise InputError("planner.grid_shape", f"at most {MAX_GRID_CELLS} cells (its documented maximum; "
                              "a coarser planner.grid_resolution or a smaller map)", gs)
         object.__setattr__(self, "grid_shape", gs)
+
+    @property
+    def budget(self) -> float | None:
+        """The detour budget ε in force: :attr:`belief_budget` with the belief form, None with the others."""
+        return self.belief_budget if self.sim_form == "belief" else None
 
     def replace(self, **kw) -> "PlannerConfig":
         return dataclasses.replace(self, **kw)

@@ -264,7 +264,8 @@ def test_the_belief_form_moves_where_early_weights_made_it_wait():
 
 def _toml_with(tmp_path, **planner):
     text = scenario_toml(random_restaurant_spec(2000, 1))
-    extra = "".join(f'{k} = {v!r}\n'.replace("'", '"') for k, v in planner.items())
+    extra = "".join(f'{k} = {str(v).lower() if isinstance(v, bool) else repr(v)}\n'.replace("'", '"')
+                    for k, v in planner.items())
     p = tmp_path / "scene.toml"
     p.write_text(text.replace("[planner]\n", "[planner]\n" + extra))
     return p
@@ -274,7 +275,9 @@ def test_sim_form_and_observers_are_read_from_toml_and_bad_values_name_the_key(t
     scn = lj.load_scenario(_toml_with(tmp_path, sim_form="belief", observers="all", belief_cap=0.7))
     assert (scn.config.sim_form, scn.config.observers, scn.config.belief_cap) == ("belief", "all", 0.7)
     d = lj.load_scenario(_toml_with(tmp_path)).config
-    assert (d.sim_form, d.observers) == ("default", "target")
+    assert (d.sim_form, d.observers, d.budget) == ("belief", "target", 0.18)
+    assert lj.load_scenario(_toml_with(tmp_path, sim_form="default")).config.budget is None  # the default's ε: ignored
+    assert lj.load_scenario(_toml_with(tmp_path, belief_budget=False)).config.budget is None  # TOML has no null
     for kw, field in ((dict(sim_form="literal"), "planner.sim_form"), (dict(observers="everyone"), "planner.observers"),
                       (dict(sim_form="paper", observers="all"), "planner.observers"),
                       (dict(belief_cap=1.5), "planner.belief_cap")):
@@ -378,7 +381,7 @@ def test_unseen_h_start_prices_unseen_motion_without_steering_it():
     from legibot_jax.errors import InputError
 
     base = lj.PlannerConfig(horizon=6, max_goals=3, max_observers=2, max_circles=3, max_segments=2,
-                            grid_shape=(240, 240))
+                            grid_shape=(240, 240), sim_form="default")
     goals = [(0.0, 4.0), (1.5, 4.0), (-1.5, 4.0)]
     weights = lj.make_weights()
     path = jnp.stack([jnp.linspace(0.0, 0.3, 7), jnp.linspace(0.0, 2.4, 7)], axis=1)
@@ -404,8 +407,12 @@ def test_unseen_h_start_prices_unseen_motion_without_steering_it():
 
 
 def test_belief_budget_is_checked():
-    with pytest.raises(InputError, match="planner.belief_budget"):
-        lj.PlannerConfig(belief_budget=0.18)  # the default form has no budget
+    assert lj.PlannerConfig().budget == lj.PlannerConfig().belief_budget == 0.18  # the default: belief form, ε = 0.18
+    for form in ("default", "paper"):  # the other forms have no budget: they ignore the default, refuse another
+        assert lj.PlannerConfig(sim_form=form).budget is None
+        with pytest.raises(InputError, match="planner.belief_budget"):
+            lj.PlannerConfig(sim_form=form, belief_budget=0.3)
+    assert lj.PlannerConfig(belief_budget=None).budget is None and lj.PlannerConfig(belief_budget=False).budget is None
     for bad in (0.0, -0.1, 11.0, True, "0.2"):
         with pytest.raises(InputError, match="planner.belief_budget"):
             lj.PlannerConfig(sim_form="belief", belief_budget=bad)
@@ -458,13 +465,17 @@ def test_the_rollout_reads_the_detour_as_the_planner_node_does():
     scn = dataclasses.replace(scn, planner={"sim_form": "belief", "belief_budget": 0.18})
     node = PlannerNode(scn, Bus(), lj.LegibilityPlanner(scn.config), scn.weights)
     node.origin = np.asarray(scn.robot.xy, float)
-    rs = rollout_scene(scn, RolloutConfig(scn.config))
+    rs = rollout_scene(scn, RolloutConfig(scn.config, route_cells=None))  # the field's own size
     wider = dataclasses.replace(scn, goals=scn.goals + (Goal("C", np.array([9.0, -7.0])),))  # a larger field: rs gets padded
-    padded = pad_scenes([rs, rollout_scene(wider, RolloutConfig(wider.config))])[0]
+    padded = pad_scenes([rs, rollout_scene(wider, RolloutConfig(wider.config, route_cells=None))])[0]
     assert padded.route_field.shape[0] > rs.route_field.shape[0] and padded.route_field.shape[1] > rs.route_field.shape[1]
+    cap = rollout_scene(scn, RolloutConfig(scn.config))  # the default: padded to route_cells, one shape for every scene
+    assert cap.route_field.shape == RolloutConfig(scn.config).route_cells and np.array_equal(cap.route_size, rs.route_size)
+    with pytest.raises(lj.CapacityError, match="rollout.route_cells"):
+        rollout_scene(scn, RolloutConfig(scn.config, route_cells=(8, 8)))
     for xy, driven in (((1.8, 1.5), 2.3), ((-2.0, 0.0), 2.0), ((-8.0, 6.0), 12.0)):  # the last one off the grid
         node.driven = driven
-        for r in (rs, padded):
+        for r in (rs, padded, cap):
             left = field_at(jnp.asarray(r.route_field)[None], r.route_origin, r.route_resolution,
                             jnp.asarray(xy, jnp.float32)[None], r.route_size, xp=jnp)[0, 0] - scn.robot.arrive_distance
             got = float(delivery_detour(jnp.float32(driven), left, r.route_length, xp=jnp))

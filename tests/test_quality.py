@@ -17,7 +17,9 @@ from legibot_jax.scenario import make_scene
 from legibot_jax.types import PlannerConfig, make_weights
 
 SCENARIOS = lj.scenario.restaurant_scenarios()
-CFG = PlannerConfig(max_goals=2, max_observers=1, max_circles=1, max_segments=1)
+# These tests are about the "default" form's C_Sim (its h pair, its confidence gate): the planner's default is
+# the belief form since 2026-12-24.
+CFG = PlannerConfig(max_goals=2, max_observers=1, max_circles=1, max_segments=1, sim_form="default")
 
 
 def _scene(goals, target, robot, origin=None, observers=None):

@@ -61,8 +61,11 @@ ROWS_TOL = 0.05
 #: quarters of the way: the rollout started ±1 µm away leaves its own run by 15.6 / 19.8 cm on the path (408 / 429
 #: against 448 rows) and `simulate` by 6.4 / 6.5 cm (409 / 411 against 441 rows); the two loops measured 17.8–22.4
 #: cm apart on the path there (33 cm at the same time, 448 against 441 rows). Its path gets 0.35 m and its ticks 10 %.
+#: restaurant-s2-target1 with the belief form (the default since 2026-12-24): started ±1 µm away, the rollout ends
+#: at tick 621 / 648 and `simulate` at 648 / 610 instead of 661 and 624 (the two loops 661 against 624): its ticks
+#: get 10 %.
 CHAOTIC = {"toy-two-goals": {"path": 1.0, "time": 2.0, "rows": 0.5, "L_soft": 0.03},
-           "restaurant-s1-target0": {"path": 0.35, "rows": 0.10}}
+           "restaurant-s1-target0": {"path": 0.35, "rows": 0.10}, "restaurant-s2-target1": {"rows": 0.10}}
 NAMES = ALL if os.environ.get("LEGIBOT_ROLLOUT_SCENARIOS") == "all" else CI_SET
 
 

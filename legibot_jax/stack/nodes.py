@@ -201,7 +201,7 @@ class PlannerNode:
             self.origin, self.driven, self._last_xy = xy, 0.0, xy
         self.driven += float(np.linalg.norm(xy - self._last_xy))
         self._last_xy = xy
-        detour = self.detour(xy) if cfg.belief_budget is not None else 0.0
+        detour = self.detour(xy) if cfg.budget is not None else 0.0
         return make_scene(cfg, goals=np.array([g.xy for g in scn.goals]), target=self.target,
                           observers=observers, target_observer=t_obs, circles=circles,
                           circle_vel=cvel, static_circles=static, segments=segments, grid=grid,
