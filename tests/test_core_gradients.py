@@ -211,7 +211,8 @@ def test_implicit_plan_derivative_is_the_minimisers_in_both_modes():
     scn = lj.load_scenario("fig1-two-goals")
     # The "default" form: at this converged plan the belief form's λ_fov column was 40 % off the central differences
     # at every step (0.25-1) while its λ_sim column was within 6 %; the implicit rule solves with the floored |H| of
-    # the damped Newton step, which is not the Hessian where the belief term is not convex (README, Parameters).
+    # the damped Newton step, which is not the Hessian where the belief term is not convex (README, "The belief form
+    # with its budget is the default").
     cfg = scn.config.replace(horizon=6, n_starts=1, optimizer="newton", loop="while", task_iters=60,
                              legible_iters=60, tol=1e-6, sim_form="default")
     assert cfg.derivative == "implicit"
