@@ -194,7 +194,10 @@ def test_watchdog_stops_the_base_when_the_loop_stalls(sim, mode):
     with PepperDrive(sim.url, watchdog_timeout=0.3, command_mode=mode) as drive:
         drive_for(drive, FWD, 0.6)
         assert sim.state()["target"] != (0.0, 0.0, 0.0)
-        t_last = time.monotonic()  # the loop stalls here
+        # the loop stalls here; the watchdog counts from the last command it was fed (the drive's clock is
+        # time.monotonic, as the simulator's stamps): the test thread's own time.monotonic() after drive_for
+        # returned came up to 50 ms later than that on a loaded CI machine (t_stop - t_last = 0.2498)
+        t_last = drive.watchdog.last_command
         def stop_moves():
             return [t for t, name, _ in sim.calls() if name == "stopMove" and t > t_last]
 
