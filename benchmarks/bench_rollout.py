@@ -18,7 +18,9 @@ Environment:
         "clearance" compiles, in the same process, the rollout with the clearance kernels of before 2026-12-22
         (fourteenth session: circle distances summed over the coordinate axis, minima over discs, walls and
         braking steps as reductions) beside today's, checks that both give the same trajectories bit for bit, and
-        times the two alternately (LEGIBOT_BENCH_ROUNDS rounds of two batches each, default 3); "prune" times the
+        times the two alternately (LEGIBOT_BENCH_ROUNDS rounds of two batches each, default 3); "skip" does the
+        same for the safety filter before its traced fast path (2026-12-24, seventeenth session: every candidate's
+        stopping rollout at every control tick); "prune" times the
         default beside successive pruning in every replan (``prune_keep = 2, prune_warm = true``), alternated
         (LEGIBOT_BENCH_ROUNDS rounds, default 2, best of each), and the sweep row projects the pruned rate; "form"
         does the same for the previous default objective (``sim_form = "default"``) beside today's (the belief
@@ -117,8 +119,24 @@ def _keep_fastest(best: dict, key: str, timing: dict) -> None:
         best[key] = timing
 
 
-def _clearance_pair(batch: int, rounds: int) -> tuple[dict, dict]:
-    """Rollouts/s with the clearance kernels before and after, compiled in one process and timed alternately.
+@contextlib.contextmanager
+def _no_skip():
+    """While active, traces see the safety filter of before 2026-12-24: every candidate rolled out at every tick."""
+    import numpy as np
+
+    import legibot_jax.control.safety as safety
+
+    saved = safety.FAST_SLACK
+    safety.FAST_SLACK = np.inf  # no bound clears an infinite slack: the cond always takes the full check
+    try:
+        yield
+    finally:
+        safety.FAST_SLACK = saved
+
+
+def _bitwise_pair(batch: int, rounds: int, before=_reduction_clearance) -> tuple[dict, dict]:
+    """Rollouts/s of the program traced under ``before`` (a context manager) and of today's, compiled in one
+    process and timed alternately.
 
     Returns the best round of each (rate over ``2 * batch`` rollouts, compile excluded) and checks that both
     programs drive the same trajectories bit for bit."""
@@ -145,7 +163,7 @@ def _clearance_pair(batch: int, rounds: int) -> tuple[dict, dict]:
         timing["arrived"], timing["mean_replans"] = int(np.sum(out.arrived)), float(np.mean(out.replans))
         return out, timing
 
-    with _reduction_clearance():
+    with before():
         ref, t_before = run("before")  # traces and compiles the "before" program
     out, t_after = run("after")
     same = bool(np.array_equal(np.asarray(ref.trajectory), np.asarray(out.trajectory)))
@@ -226,11 +244,16 @@ def run() -> list[dict]:
             r = best[label1]
             rows.append(_rate_row(r, f"closed-loop rollouts, {label1}", machine))
             continue
-        if pair == "clearance":
-            r0, r = _clearance_pair(b, int(os.environ.get("LEGIBOT_BENCH_ROUNDS", "3")))
+        if pair in ("clearance", "skip"):
+            r0, r = _bitwise_pair(b, int(os.environ.get("LEGIBOT_BENCH_ROUNDS", "3")),
+                                  _reduction_clearance if pair == "clearance" else _no_skip)
             same = "same trajectories bit for bit" if r["same_trajectories"] else "trajectories DIFFER"
-            rows.append(_rate_row(r0, f"before: clearance kernels as reductions ({same})", machine))
-            rows.append(_rate_row(r, f"after: clearance kernels component-wise ({same})", machine))
+            before, after = (("clearance kernels as reductions", "clearance kernels component-wise")
+                             if pair == "clearance" else
+                             ("the safety filter rolls out every candidate at every tick",
+                              "the filter's fast path as a batch-wide branch"))
+            rows.append(_rate_row(r0, f"before: {before} ({same})", machine))
+            rows.append(_rate_row(r, f"after: {after} ({same})", machine))
             continue
         r = _rollout_rate(b)
         rows.append(_rate_row(r, "closed-loop rollouts (circle_slots = 4)", machine))

@@ -20,7 +20,10 @@ ground-truth perception and no wall-clock deadline:
   (:func:`~legibot_jax.control.controller.clamp_twist`) and integrates it exactly
   (:func:`~legibot_jax.control.kinematics.integrate_twist`), holonomic or unicycle;
 * every command first passes the loop's safety filter (:func:`~legibot_jax.control.safety.safe_command`, the
-  same array-generic function, on the scenario's circles, walls and people at fixed capacity, masked);
+  same array-generic function, on the scenario's circles, walls and people at fixed capacity, masked); its
+  candidates' stopping rollouts run only at ticks where some live rollout of the batch has something within
+  reach (a branch for the whole batch, :func:`~legibot_jax.control.safety.any_in_batch`), with the same
+  commands bit for bit;
 * warm starts are those of :meth:`LegibilityPlanner.plan <legibot_jax.planner.LegibilityPlanner.plan>`: the
   last valid plan's path, expected paths and (when :func:`~legibot_jax.optimize.plan_step` takes
   ``warm_candidates``) every lane's own result, shifted by the exact elapsed ticks × dt;
@@ -719,7 +722,7 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
         if config.safety:
             cmd, scale, _ = safe_command(c.xy, c.yaw, cmd, c.ctrl_prev, safety_obstacles(rs, t), sc.robot_radius,
                                          limits, dt_c, margin=config.safety_margin, scales=config.safety_scales,
-                                         xp=jnp)
+                                         active=live, xp=jnp)
             intervened = scale != 1.0
         base_cmd = clamp_twist(cmd, c.base_cmd, dt_c, limits, xp=jnp)
         xy, yaw = integrate_twist(c.xy, c.yaw, base_cmd, dt_c, xp=jnp)

@@ -330,6 +330,58 @@ def test_the_fast_path_sends_what_the_full_check_would(monkeypatch, with_grid):
     assert cases > 150 and fast > 30 and slowed > 10  # both paths were exercised, and the check intervened
 
 
+def test_the_traced_fast_path_is_the_full_check_bit_for_bit_and_branches_per_batch(monkeypatch):
+    """jax.numpy: the skip is a lax.cond that sends the full check's command and scale bit for bit (the full check
+    forced by an infinite FAST_SLACK); under vmap it is one branch for the whole batch, taken only when no active
+    member needs the rollouts. Which branch ran shows in the third output: the fast one reports its bound."""
+    import jax
+    import jax.numpy as jnp
+
+    import legibot_jax.control.safety as safety
+
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    obs = Obstacles(f32([[2.0, 0.0, 0.4], [-1.0, 1.5, 0.3]]), f32(np.zeros((2, 2))), f32([[-3.0, -3.0, 3.0, -3.0]]),
+                    (f32(np.full((9, 9), 2.5)), f32([-4.0, -4.0]), 1.0), jnp.array([True, True]), jnp.array([True]))
+    law = lambda xy, yaw, cmd, prev, active: safe_command(xy, yaw, cmd, prev, obs, 0.3, LIMITS, DT,  # noqa: E731
+                                                          active=active, xp=jnp)
+    rng = np.random.default_rng(24)
+    n = 64
+    xy = f32(rng.uniform(-2.5, 2.5, (n, 2)))
+    yaw, cmd = f32(rng.uniform(-3, 3, n)), f32(np.c_[rng.normal(0, 0.4, (n, 2)), rng.normal(0, 0.5, n)])
+    prev = f32(np.c_[rng.normal(0, 0.2, (n, 2)), np.zeros(n)])
+    on = jnp.ones(n, bool)
+    one = jax.jit(law)
+    got = [one(xy[i], yaw[i], cmd[i], prev[i], True) for i in range(n)]
+    with monkeypatch.context() as m:
+        m.setattr(safety, "FAST_SLACK", np.inf)
+        full_one = jax.jit(lambda *a: law(*a))  # a new function: traced under the patched slack
+        want = [full_one(xy[i], yaw[i], cmd[i], prev[i], True) for i in range(n)]
+        full_batch = jax.jit(jax.vmap(lambda *a: law(*a)))(xy, yaw, cmd, prev, on)
+    fast = np.array([float(g[2]) != float(w[2]) for g, w in zip(got, want)])
+    assert 10 < fast.sum() < n - 10  # both branches were taken, one member at a time
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(np.asarray(g[0]), np.asarray(w[0]))
+        assert float(g[1]) == float(w[1])
+    bound = np.array([float(safety.reach_bound(xy[i], g[0], disc_clearance(xy[i], jnp.zeros(()), obs, 0.3, jnp), obs,
+                                               0.3, LIMITS, DT, jnp)) for i, g in enumerate(got)])
+    close = lambda a, b: np.testing.assert_allclose(a, b, rtol=0, atol=1e-5)  # noqa: E731 (eager vs jit rounding)
+    close(np.array([float(g[2]) for g in got])[fast], bound[fast])
+    assert np.all(np.abs(np.array([float(w[2]) for w in want])[fast] - bound[fast]) > 1e-3)  # tells them apart
+    batch = jax.jit(jax.vmap(law))
+    mixed = batch(xy, yaw, cmd, prev, on)  # some member needs the rollouts: every member gets the full check
+    for k in range(3):
+        np.testing.assert_array_equal(np.asarray(mixed[k]), np.asarray(full_batch[k]))
+    far = np.flatnonzero(fast)
+    skipped = batch(xy[far], yaw[far], cmd[far], prev[far], on[far])  # no member needs them: the bound for all
+    close(np.asarray(skipped[2]), bound[far])
+    np.testing.assert_array_equal(np.asarray(skipped[0]), np.asarray(full_batch[0])[far])
+    near = int(np.flatnonzero(~fast)[0])
+    idx = np.r_[far, near]
+    ended = batch(xy[idx], yaw[idx], cmd[idx], prev[idx], jnp.asarray(np.r_[np.ones(len(far), bool), False]))
+    close(np.asarray(ended[2])[:-1], bound[far])  # an ended member does not count
+    assert "cond" in str(jax.make_jaxpr(jax.vmap(law))(xy, yaw, cmd, prev, on))  # a branch, not a select
+
+
 @pytest.mark.parametrize("k", [1, 2, 3, 11, 22, 32])
 def test_min_last_is_the_reduction_bit_for_bit(k):
     import jax

@@ -45,8 +45,9 @@ controller's ``follow``/``clamp_twist`` and the base's ``integrate_twist`` are: 
 :func:`safe_command` with numpy on the exact obstacle lists, the JAX closed-loop rollout
 (:mod:`legibot_jax.rollout`) calls the same function with ``jax.numpy`` on fixed-capacity, masked
 obstacles. The rollout (:func:`stopping_rollout`) has a fixed step count; the only data-dependent
-branches of :func:`safe_command` are its fast path (nothing within reach; numpy only, it gives the same
-answer) and the final choice, an ``argmax`` under ``where``.
+branches of :func:`safe_command` are its fast path (nothing within reach, :func:`reach_bound`: the same
+answer without the rollouts; traced, a ``lax.cond`` taken for a whole ``vmap`` batch at once) and the final
+choice, an ``argmax`` under ``where``.
 """
 
 from __future__ import annotations
@@ -62,8 +63,8 @@ from legibot_jax.control.kinematics import integrate_twist
 from legibot_jax.control.xp import first_last, last_first
 
 __all__ = ["PERSON_RADIUS", "SAFETY_MARGIN", "SAFETY_SCALES", "SLIDE_BOUNCE", "Obstacles", "SafetyFilter",
-           "braking_steps", "clamp_commands", "clearance_normal", "disc_clearance", "integrate", "safe_command",
-           "stopping_reach", "stopping_rollout"]
+           "any_in_batch", "braking_steps", "clamp_commands", "clearance_normal", "disc_clearance", "integrate",
+           "reach_bound", "safe_command", "stopping_reach", "stopping_rollout"]
 
 #: Scales of the requested linear velocity tried by :func:`safe_command`, largest first.
 SAFETY_SCALES = (1.0, 0.75, 0.5, 0.3, 0.15, 0.0)
@@ -128,6 +129,70 @@ def stopping_reach(speed: float, limits, dt: float) -> float:
     n = braking_steps(limits, dt) + 1
     steps = np.maximum(speed - limits.max_accel * dt * np.arange(n), 0.0)
     return float(dt * np.sum(steps)) * (1.0 + 1e-9) + 1e-9
+
+
+#: Extra clearance, m, that :func:`safe_command`'s traced (float32) fast path asks of :func:`reach_bound`
+#: beyond the margin: far above float32's rounding of positions and distances of a few metres (≈ 1e-6 m).
+FAST_SLACK = 1e-3
+
+
+def reach_bound(xy, top, c0, obstacles: Obstacles, radius: float, limits, dt: float, xp=np):
+    r"""A lower bound of the clearance along the stopping rollout of the command ``top``, m.
+
+    .. math:: b = c_{far}(q) - L\,R(\lVert v 
+Vert)
+
+    with R = :func:`stopping_reach` of the command's speed, L = 1 (circles, segments) or √2 when a
+    distance grid is read (bilinear interpolation of a 1-Lipschitz field is √2-Lipschitz), and
+    :math:`c_{far}` the clearance to the circles grown by their own travel in the rollout's
+    ``n·dt`` (a moving disc gets no closer than that), held still; :math:`c_{far} = c_0` without moving
+    circles. No position of the rollout is closer to anything than b.
+
+    Args:
+        xy: ``(2,)`` position; top: ``(3,)`` the clamped command; c0: clearance at ``xy`` now.
+        obstacles, radius, limits, dt: As for :func:`safe_command`.
+        xp: ``numpy`` (float64, Python float) or ``jax.numpy`` (traced).
+
+    Returns:
+        b, m.
+    """
+    n = braking_steps(limits, dt) + 1
+    lip = math.sqrt(2.0) if obstacles.grid is not None else 1.0
+    if xp is np:
+        reach = stopping_reach(float(np.hypot(top[0], top[1])), limits, dt) * lip
+        cv = np.asarray(obstacles.circle_vel, dtype=np.float64).reshape(-1, 2)
+        c_far = c0
+        if np.any(cv):
+            cr = np.asarray(obstacles.circles, dtype=np.float64).reshape(-1, 3)
+            grown = np.c_[cr[:, :2], cr[:, 2] + np.hypot(cv[:, 0], cv[:, 1]) * (dt * n)]
+            c_far = disc_clearance(xy, 0.0, obstacles._replace(circles=grown, circle_vel=np.zeros_like(cv)), radius)
+        return c_far - reach
+    speed = xp.sqrt(top[0] * top[0] + top[1] * top[1])
+    steps = xp.maximum(speed - limits.max_accel * dt * xp.arange(n, dtype=top.dtype), 0.0)
+    reach = (dt * xp.sum(steps) * (1.0 + 1e-9) + 1e-9) * lip
+    cr = xp.asarray(obstacles.circles).reshape(-1, 3)
+    if cr.shape[0] == 0:
+        return c0 - reach
+    cv = xp.asarray(obstacles.circle_vel).reshape(-1, 2)
+    grown = xp.concatenate([cr[:, :2], (cr[:, 2] + xp.sqrt(xp.sum(cv * cv, axis=-1)) * (dt * n))[:, None]], axis=1)
+    still = obstacles._replace(circles=grown, circle_vel=xp.zeros_like(cv))
+    return disc_clearance(xy, xp.zeros((), dtype=xy.dtype), still, radius, xp) - reach
+
+
+@jax.custom_batching.custom_vmap
+def any_in_batch(x):
+    """``x`` itself; under ``jax.vmap``, whether any member of the batch is True, as one unbatched boolean.
+
+    A ``lax.cond`` on a batched predicate becomes a ``select`` that computes both branches for every member;
+    on this predicate it stays a branch, taken for the whole batch (nested vmaps reduce each level).
+    """
+    return x
+
+
+@any_in_batch.def_vmap
+def _any_in_batch_rule(axis_size, in_batched, x):
+    (batched,) = in_batched  # one flag per argument
+    return (jax.numpy.any(x, axis=0) if batched else x), False
 
 
 def stopping_rollout(xy, yaw, cmds, limits, dt: float, xp=np):
@@ -208,7 +273,7 @@ def clearance_normal(xy, obstacles: Obstacles, radius: float, xp=np):
 
 
 def safe_command(xy, yaw, cmd, prev, obstacles: Obstacles, radius: float, limits, dt: float, *,
-                 margin: float = SAFETY_MARGIN, scales=SAFETY_SCALES, slide: bool = True, xp=np):
+                 margin: float = SAFETY_MARGIN, scales=SAFETY_SCALES, slide: bool = True, active=True, xp=np):
     r"""The command closest to ``cmd`` after which the robot can still stop without contact.
 
     Two families of candidates, each at every scale :math:`s_k` of ``scales``:
@@ -231,9 +296,13 @@ def safe_command(xy, yaw, cmd, prev, obstacles: Obstacles, radius: float, limits
     (ties and near-ties go to the scaled request, so a request straight into an obstacle still stops),
     else (none safe) :math:`\arg\max_k \min_i c(q_i^{(k)})`, with :math:`c_0` the clearance now.
 
-    Array-generic: with ``xp=jax.numpy`` it is traceable (every candidate is rolled out; the choice is
-    an ``argmax``), and differentiable in ``cmd`` and ``prev`` for a fixed choice. The numpy path
-    skips the rollouts when nothing is within reach (the same answer: scale 1).
+    Both paths skip the rollouts when nothing is within reach of the request's own stopping rollout
+    (:func:`reach_bound` above ``margin``), which gives the same answer: the request, scale 1. With
+    ``xp=jax.numpy`` it is traceable: the skip is a ``lax.cond`` (float32: the bound must clear the margin by
+    ``FAST_SLACK`` more), whose predicate is reduced over any ``vmap`` batch (:func:`any_in_batch`), so a
+    batch skips the rollouts when none of its active members needs them and otherwise rolls out every
+    candidate of every member; the choice is an ``argmax``. It is differentiable in ``cmd`` and ``prev`` for a
+    fixed choice; the command sent is the same number, bit for bit, whichever branch is taken.
 
     Args:
         xy: ``(2,)`` robot position now, m; yaw: rad.
@@ -247,6 +316,8 @@ def safe_command(xy, yaw, cmd, prev, obstacles: Obstacles, radius: float, limits
         scales: Candidate scales of the linear velocity, in any order (for both families).
         slide: Add the sliding family (holonomic drives only: a unicycle's sliding would need a turn,
             which is the controller's; ``False`` is the scale-only filter).
+        active: ``jax.numpy`` only: False for a batch member whose command is not used (a rollout that has
+            ended), so that it never makes its batch roll out; its command is then the unchecked request.
         xp: ``numpy`` (Python floats for scale and clearance) or ``jax.numpy`` (arrays).
 
     Returns:
@@ -267,22 +338,11 @@ def safe_command(xy, yaw, cmd, prev, obstacles: Obstacles, radius: float, limits
     if xp is np:
         # Fast path: nothing within reach of the request's own stopping rollout, which the full check would
         # then find safe and send (no other candidate has more progress): the same command, without the
-        # rollouts. See stopping_reach.
+        # rollouts. See reach_bound.
         top = clamp_commands(np.array([cmd[0] * sc[first], cmd[1] * sc[first], cmd[2]]), prev, limits, dt, xp)
-        n = braking_steps(limits, dt) + 1
-        reach = stopping_reach(float(np.hypot(top[0], top[1])), limits, dt)
-        if obstacles.grid is not None:  # a bilinear read of a distance grid is √2-Lipschitz, not 1
-            reach *= math.sqrt(2.0)
-        # a moving disc gets no closer than its distance now less its own travel in the rollout's n·dt:
-        # the clearance to discs grown by that travel, held still
-        cv = np.asarray(obstacles.circle_vel, dtype=np.float64).reshape(-1, 2)
-        c_far = c0
-        if np.any(cv):
-            cr = np.asarray(obstacles.circles, dtype=np.float64).reshape(-1, 3)
-            grown = np.c_[cr[:, :2], cr[:, 2] + np.hypot(cv[:, 0], cv[:, 1]) * (dt * n)]
-            c_far = disc_clearance(xy, 0.0, obstacles._replace(circles=grown, circle_vel=np.zeros_like(cv)), radius)
-        if c_far - reach > margin:
-            return top, 1.0, float(c_far - reach)
+        bound = reach_bound(xy, top, c0, obstacles, radius, limits, dt)
+        if bound > margin:
+            return top, 1.0, float(bound)
     wz = xp.zeros_like(sc) + cmd[2]
     req = xp.stack([cmd[0] * sc, cmd[1] * sc, wz], axis=1)
     progress, reported = sc, sc
@@ -299,16 +359,29 @@ def safe_command(xy, yaw, cmd, prev, obstacles: Obstacles, radius: float, limits
         progress = xp.concatenate([sc, sc * along - SLIDE_PREFERENCE])
         reported = xp.concatenate([sc, 1.0 + sc])
     cands = clamp_commands(req, xp.broadcast_to(prev, req.shape), limits, dt, xp)
-    pos = stopping_rollout(xy, yaw, cands, limits, dt, xp)
-    times = dt * xp.arange(1, pos.shape[1] + 1, dtype=pos.dtype)
-    worst = min_last(disc_clearance(pos, xp.broadcast_to(times, pos.shape[:2]), obstacles, radius, xp), xp)
-    ok = worst >= need - 1e-9
-    any_ok = xp.any(ok)
-    i = xp.where(any_ok, xp.argmax(xp.where(ok, progress, -xp.inf)), xp.argmax(worst))
-    scale = xp.where(any_ok, reported[i], -1.0)
+
+    def check(cands):
+        pos = stopping_rollout(xy, yaw, cands, limits, dt, xp)
+        times = dt * xp.arange(1, pos.shape[1] + 1, dtype=pos.dtype)
+        worst = min_last(disc_clearance(pos, xp.broadcast_to(times, pos.shape[:2]), obstacles, radius, xp), xp)
+        ok = worst >= need - 1e-9
+        any_ok = xp.any(ok)
+        i = xp.where(any_ok, xp.argmax(xp.where(ok, progress, -xp.inf)), xp.argmax(worst))
+        scale = xp.where(any_ok, reported[i], -1.0)
+        return cands[i], scale, worst[i]
+
     if xp is np:
-        return cands[int(i)], float(scale), float(worst[int(i)])
-    return cands[i], scale, worst[i]
+        out, scale, worst = check(cands)
+        return out, float(scale), float(worst)
+    # The fast path, traced: the request at the top scale (row `first` of the candidates, so the very same
+    # numbers) without the rollouts, when it is out of reach of everything (float32: with FAST_SLACK to spare,
+    # so that the full check would find it safe too). Under vmap the branch is taken for the whole batch at
+    # once: only when no active member needs the rollouts (any_in_batch keeps the predicate unbatched, so the
+    # cond stays a cond instead of becoming a select that computes both branches).
+    bound = reach_bound(xy, cands[first], c0, obstacles, radius, limits, dt, xp)
+    fast = (bound > margin + FAST_SLACK) | ~xp.asarray(active)
+    return jax.lax.cond(any_in_batch(jax.lax.stop_gradient(~fast)), check,
+                        lambda cands: (cands[first], reported[first], bound), cands)
 
 
 class SafetyFilter:
