@@ -139,8 +139,7 @@ FAST_SLACK = 1e-3
 def reach_bound(xy, top, c0, obstacles: Obstacles, radius: float, limits, dt: float, xp=np):
     r"""A lower bound of the clearance along the stopping rollout of the command ``top``, m.
 
-    .. math:: b = c_{far}(q) - L\,R(\lVert v 
-Vert)
+    .. math:: b = c_{far}(q) - L\,R(\lVert v \rVert)
 
     with R = :func:`stopping_reach` of the command's speed, L = 1 (circles, segments) or √2 when a
     distance grid is read (bilinear interpolation of a 1-Lipschitz field is √2-Lipschitz), and
