@@ -134,7 +134,7 @@ def _no_skip():
         safety.FAST_SLACK = saved
 
 
-def _bitwise_pair(batch: int, rounds: int, before=_reduction_clearance) -> tuple[dict, dict]:
+def _bitwise_pair(batch: int, rounds: int, before) -> tuple[dict, dict]:
     """Rollouts/s of the program traced under ``before`` (a context manager) and of today's, compiled in one
     process and timed alternately.
 

@@ -106,7 +106,7 @@ def braking_steps(limits, dt: float) -> int:
     return int(math.ceil(limits.max_speed / (limits.max_accel * dt))) + 1
 
 
-def stopping_reach(speed: float, limits, dt: float) -> float:
+def stopping_reach(speed, limits, dt: float, xp=np):
     r"""How far :func:`stopping_rollout` can take the robot from where it starts, for a command of ``speed``, m.
 
     .. math:: R = dt \sum_{i=0}^{n-1} \max(\lVert v_0\rVert - i\,a_{max}\,dt,\ 0)
@@ -122,13 +122,17 @@ def stopping_reach(speed: float, limits, dt: float) -> float:
         speed: ``‖(v_x, v_y)‖`` of the (clamped) command, m/s.
         limits: The drive's limits.
         dt: Control period, s.
+        xp: ``numpy`` (a Python float) or ``jax.numpy`` (traced, in the speed's precision).
 
     Returns:
         R, m.
     """
     n = braking_steps(limits, dt) + 1
-    steps = np.maximum(speed - limits.max_accel * dt * np.arange(n), 0.0)
-    return float(dt * np.sum(steps)) * (1.0 + 1e-9) + 1e-9
+    if xp is np:
+        steps = np.maximum(speed - limits.max_accel * dt * np.arange(n), 0.0)
+        return float(dt * np.sum(steps)) * (1.0 + 1e-9) + 1e-9
+    steps = xp.maximum(speed - limits.max_accel * dt * xp.arange(n, dtype=speed.dtype), 0.0)
+    return dt * xp.sum(steps) * (1.0 + 1e-9) + 1e-9
 
 
 #: Extra clearance, m, that :func:`safe_command`'s traced (float32) fast path asks of :func:`reach_bound`
@@ -166,9 +170,7 @@ def reach_bound(xy, top, c0, obstacles: Obstacles, radius: float, limits, dt: fl
             grown = np.c_[cr[:, :2], cr[:, 2] + np.hypot(cv[:, 0], cv[:, 1]) * (dt * n)]
             c_far = disc_clearance(xy, 0.0, obstacles._replace(circles=grown, circle_vel=np.zeros_like(cv)), radius)
         return c_far - reach
-    speed = xp.sqrt(top[0] * top[0] + top[1] * top[1])
-    steps = xp.maximum(speed - limits.max_accel * dt * xp.arange(n, dtype=top.dtype), 0.0)
-    reach = (dt * xp.sum(steps) * (1.0 + 1e-9) + 1e-9) * lip
+    reach = stopping_reach(xp.sqrt(top[0] * top[0] + top[1] * top[1]), limits, dt, xp) * lip
     cr = xp.asarray(obstacles.circles).reshape(-1, 3)
     if cr.shape[0] == 0:
         return c0 - reach
