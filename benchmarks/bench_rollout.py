@@ -20,7 +20,11 @@ Environment:
         braking steps as reductions) beside today's, checks that both give the same trajectories bit for bit, and
         times the two alternately (LEGIBOT_BENCH_ROUNDS rounds of two batches each, default 3); "skip" does the
         same for the safety filter before its traced fast path (2026-12-24, seventeenth session: every candidate's
-        stopping rollout at every control tick); "prune" times the
+        stopping rollout at every control tick); "active" does the same for the rollout before its ended runs
+        stopped planning (2026-12-24, eighteenth session: every lane of a chunk ran the optimiser's iterations
+        until the chunk's last run ended, and a batch's empty slots were copies of its last run), and also
+        times the 32 × 32 sweep under both, alternated (LEGIBOT_BENCH_ROUNDS // 2 rounds, at least 1, compile
+        included, outputs compared); "prune" times the
         default beside successive pruning in every replan (``prune_keep = 2, prune_warm = true``), alternated
         (LEGIBOT_BENCH_ROUNDS rounds, default 2, best of each), and the sweep row projects the pruned rate; "form"
         does the same for the previous default objective (``sim_form = "default"``) beside today's (the belief
@@ -134,6 +138,25 @@ def _no_skip():
         safety.FAST_SLACK = saved
 
 
+@contextlib.contextmanager
+def _plan_everything():
+    """While active, traces see the rollout of before 2026-12-24 (eighteenth session): an ended run still plans
+    (``plan_step`` without ``active``) and the sweep pads its last batch with copies of its last run."""
+    import legibot_jax.rollout as rollout
+    import legibot_jax.sweep.grid as grid
+
+    saved = rollout.plan_step, grid.ended_item
+
+    def plan_step(*args, active=None, **kw):
+        return saved[0](*args[:8], **kw)  # the 9th positional argument is `active`
+
+    rollout.plan_step, grid.ended_item = plan_step, None
+    try:
+        yield
+    finally:
+        rollout.plan_step, grid.ended_item = saved
+
+
 def _bitwise_pair(batch: int, rounds: int, before) -> tuple[dict, dict]:
     """Rollouts/s of the program traced under ``before`` (a context manager) and of today's, compiled in one
     process and timed alternately.
@@ -185,7 +208,29 @@ def _sweep_time(grid: int, batch: int) -> dict:
     t0 = time.perf_counter()
     res = sweep([lj.load_scenario(SCENARIO)], np.linspace(0, 80, grid), np.linspace(0, 4, grid), batch_size=batch)
     return {"total_s": time.perf_counter() - t0, "timing": res.timing, "arrived": int(res.arrived.sum()),
-            "n": res.arrived.size}
+            "n": res.arrived.size, "legibility": res.legibility, "time": res.time}
+
+
+def _sweep_pair(grid: int, batch: int, rounds: int, before) -> tuple[dict, dict]:
+    """The sweep traced under ``before`` and today's, alternated ``rounds`` times, each compiling afresh (the
+    rollout's lru cache is cleared; the persistent cache is off); the fastest of each, and whether their
+    L and times agree exactly."""
+    import numpy as np
+
+    from legibot_jax.rollout import rollout_fn
+
+    best, outs = {}, {}
+    for _ in range(rounds):
+        for which in ("before", "after"):
+            rollout_fn.cache_clear()
+            with before() if which == "before" else contextlib.nullcontext():
+                s = _sweep_time(grid, batch)
+            outs[which] = s
+            if which not in best or s["total_s"] < best[which]["total_s"]:
+                best[which] = s
+    same = all(np.array_equal(outs["before"][k], outs["after"][k]) for k in ("legibility", "time"))
+    rollout_fn.cache_clear()
+    return best["before"], best["after"], same
 
 
 def _tune(grid: tuple[int, int], batch: int) -> dict:
@@ -244,26 +289,37 @@ def run() -> list[dict]:
             r = best[label1]
             rows.append(_rate_row(r, f"closed-loop rollouts, {label1}", machine))
             continue
-        if pair in ("clearance", "skip"):
+        if pair in ("clearance", "skip", "active"):
             r0, r = _bitwise_pair(b, int(os.environ.get("LEGIBOT_BENCH_ROUNDS", "3")),
-                                  _reduction_clearance if pair == "clearance" else _no_skip)
+                                  {"clearance": _reduction_clearance, "skip": _no_skip, "active": _plan_everything}[pair])
             same = "same trajectories bit for bit" if r["same_trajectories"] else "trajectories DIFFER"
-            before, after = (("clearance kernels as reductions", "clearance kernels component-wise")
-                             if pair == "clearance" else
-                             ("the safety filter rolls out every candidate at every tick",
-                              "the filter's fast path as a batch-wide branch"))
+            before, after = {"clearance": ("clearance kernels as reductions", "clearance kernels component-wise"),
+                             "skip": ("the safety filter rolls out every candidate at every tick",
+                                      "the filter's fast path as a batch-wide branch"),
+                             "active": ("ended runs plan until their chunk's last run ends",
+                                        "ended runs plan no iterations")}[pair]
             rows.append(_rate_row(r0, f"before: {before} ({same})", machine))
             rows.append(_rate_row(r, f"after: {after} ({same})", machine))
             continue
         r = _rollout_rate(b)
         rows.append(_rate_row(r, "closed-loop rollouts (circle_slots = 4)", machine))
-    if grid >= 32:
+    if grid >= 32 and pair == "active":
+        rounds = max(1, int(os.environ.get("LEGIBOT_BENCH_ROUNDS", "3")) // 2)
+        s0, s, same = _sweep_pair(grid, batch, rounds, _plan_everything)
+        agree = "the same L and times at every point" if same else "L or times DIFFER"
+        for lab, t in (("before: ended runs plan, the last batch padded with copies", s0),
+                       ("after: ended runs plan no iterations, the last batch padded with ended runs", s)):
+            rows.append({"benchmark": f"{grid} × {grid} closed-loop sweep, one scene, {lab}",
+                         "value": round(t["total_s"], 1), "unit": "s",
+                         "note": f"{SCENARIO}, {t['arrived']}/{t['n']} arrived, compile included "
+                                 f"(best of {rounds}, alternated); {agree}; goal ≤ 60"})
+    elif grid >= 32:
         s = _sweep_time(grid, batch)
         rows.append({"benchmark": f"{grid} × {grid} closed-loop sweep, one scene", "value": round(s["total_s"], 1),
                      "unit": "s", "note": f"{SCENARIO}, {s['arrived']}/{s['n']} arrived, compile included; goal ≤ 60"})
     else:
         n = 32 * 32 + 1
-        projected = r["first_batch_s"] + (math.ceil(n / r["batch_size"]) - 1) * r["batch_size"] / r["plans_per_s"]
+        projected = r["first_batch_s"] + (n - r["batch_size"]) / r["plans_per_s"]  # the padding is ended runs
         rows.append({"benchmark": "32 × 32 closed-loop sweep, one scene (projected)", "value": round(projected, 0),
                      "unit": "s", "note": f"from the measured rate: {math.ceil(n / r['batch_size'])} batches of "
                                           f"{r['batch_size']}, the first with the compile; goal ≤ 60"})

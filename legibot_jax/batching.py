@@ -4,7 +4,7 @@ A batched function ``f(a, b)`` (every leaf of ``a`` and ``b`` with a leading bat
 jitted once per static config and batch size; with several devices the batch axis is split by
 :func:`jax.shard_map` over a 1-D ``Mesh(devices, ("batch",))`` so that each device runs its own share.
 :func:`run_batches` feeds a flat list of ``N`` items through it in ``⌈N / B⌉`` batches (the last one
-padded by repeating the last item), so one compilation serves any grid size.
+padded, by default by repeating the last item), so one compilation serves any grid size.
 
 This module sits below both :mod:`legibot_jax.rollout` (the closed-loop rollouts use
 :func:`shard_batch` and :func:`resolve_devices`) and :mod:`legibot_jax.sweep` (which runs its grids
@@ -167,7 +167,7 @@ def batched_planner(config: PlannerConfig, devices: tuple = (), sharing: Sharing
 
 def run_batches(config: PlannerConfig, scenes: list, weights: list, *, batch_size: int = DEFAULT_BATCH,
                 devices=None, progress: bool = False, label: str = "sweep", make_fn: Callable | None = None,
-                share: bool = True) -> tuple[dict, dict]:
+                share: bool = True, pad: Callable | None = None) -> tuple[dict, dict]:
     """Plan every ``(scenes[i], weights[i])`` in compiled batches of ``batch_size`` (the last one padded).
 
     The batched planner gets the leaves that are the same in every item (:func:`shared_leaves`: in a λ sweep
@@ -176,13 +176,17 @@ def run_batches(config: PlannerConfig, scenes: list, weights: list, *, batch_siz
     sweep passes its batched rollout; ``devices`` is the tuple to shard over, empty for one device); it gets
     every leaf stacked, and its outputs are returned as they are. ``share=False`` stacks every leaf for the
     planner too (the batches before shared leaves; ``benchmarks/bench_sweep.py`` times both).
+    ``pad(scene, weights) -> (scene, weights)`` makes the item that fills the last batch's empty slots from the
+    last item (default: the last item itself; the closed-loop sweep passes
+    :func:`~legibot_jax.rollout.ended_item`, a run that has ended before its first replan, so that the slots
+    cost no periods); their outputs are dropped.
     ``progress`` draws a :mod:`tqdm` bar over the batches on stderr (a widget in Jupyter) whose rate
     excludes the first (compiling) batch.
 
     Returns:
         Host numpy outputs (``path (N, w+1, 2)``, ``status``, ``iterations``, ``costs`` name → ``(N,)``)
         and timing: ``first_batch_s`` (with the compile, unless cached), ``run_s`` of the other batches,
-        ``plans_per_s`` over those (every slot counts, so the padding of the last batch too; None with
+        ``plans_per_s``: the items of those batches (not their padding) per second of ``run_s`` (None with
         only one batch), ``devices``, ``batch_size``.
 
     Raises:
@@ -206,15 +210,21 @@ def run_batches(config: PlannerConfig, scenes: list, weights: list, *, batch_siz
         sharing = (_every_leaf(scenes[0]), _every_leaf(weights[0]))
         fn = batched_planner(config, shard) if make_fn is None else make_fn(shard)
     nb = int(math.ceil(n / bs))
+    filler = None if pad is None or n % bs == 0 else pad(scenes[-1], weights[-1])
     outs = []
     t_first = t_rest = 0.0
     with tqdm(total=nb, desc=label, disable=not progress, dynamic_ncols=True, postfix="compiling…",
               bar_format="{desc} |{bar:24}| {n_fmt}/{total_fmt} batches{postfix}") as bar:
         for b in range(nb):
             idx = np.arange(b * bs, (b + 1) * bs)
-            idx = np.minimum(idx, n - 1)  # pad the last batch by repeating the last item
-            s = stack_items([scenes[i] for i in idx], sharing[0])
-            w = stack_items([weights[i] for i in idx], sharing[1])
+            if filler is None:
+                idx = np.minimum(idx, n - 1)  # pad the last batch by repeating the last item
+                s_b, w_b = [scenes[i] for i in idx], [weights[i] for i in idx]
+            else:
+                s_b = [scenes[i] if i < n else filler[0] for i in idx]
+                w_b = [weights[i] if i < n else filler[1] for i in idx]
+            s = stack_items(s_b, sharing[0])
+            w = stack_items(w_b, sharing[1])
             t0 = time.perf_counter()
             out = jax.block_until_ready(fn(s, w))
             dt = time.perf_counter() - t0
@@ -223,10 +233,11 @@ def run_batches(config: PlannerConfig, scenes: list, weights: list, *, batch_siz
             else:
                 t_rest += dt
             outs.append(jax.tree_util.tree_map(np.asarray, jax.device_get(out)))
-            bar.set_postfix_str(f"{b * bs / t_rest:,.0f} plans/s" if t_rest > 0 else "", refresh=False)
+            bar.set_postfix_str(f"{(min((b + 1) * bs, n) - bs) / t_rest:,.0f} plans/s" if t_rest > 0 else "",
+                                refresh=False)
             bar.update(1)
     res = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[:n], *outs)
-    timed = (nb - 1) * bs  # every slot of the batches after the first, padding included
+    timed = n - bs  # the items of the batches after the first (their padding aside)
     timing = {
         "plans": n, "batches": nb, "batch_size": bs, "devices": nd,
         "platform": devs[0].platform, "device_kind": devs[0].device_kind,

@@ -749,7 +749,8 @@ def stalled(scene: Scene) -> jax.Array:
 @partial(jax.jit, static_argnames=("config",))
 def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expected: jax.Array,
               has_warm: jax.Array, elapsed: jax.Array, warm_candidates: jax.Array | None = None,
-              warm_start: jax.Array | None = None, *, config: PlannerConfig) -> Plan:
+              warm_start: jax.Array | None = None, active: jax.Array | None = None, *,
+              config: PlannerConfig) -> Plan:
     """One replanning step, jitted once per ``config``: predict, then optimise.
 
     Warm-started steps (``has_warm``) run ``config.warm_iters`` iterations per optimisation (task
@@ -772,6 +773,10 @@ def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expecte
             ``config.warm_start == "lanes"``; otherwise (or None) the legible step adds the shifted
             ``warm_path`` as one extra lane to fresh starts.
         warm_start: ``()`` int32 the previous plan's ``start`` (with ``warm_candidates``).
+        active: ``()`` bool, or None (True). False: nobody needs this plan (a closed-loop rollout that has
+            ended), so it runs no optimiser iterations and returns its starts. Under ``vmap`` the iteration
+            loops run as long as the longest lane's, so an ended rollout that would otherwise plan cold (it
+            never planned, or it stalled short of its goal) no longer holds its batch at the cold counts.
         config: Static config.
 
     Returns:
@@ -785,6 +790,8 @@ def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expecte
     init_exp = jnp.where(has_warm, shift(warm_expected), straight)
     task_cap = jnp.where(has_warm, min(config.warm_iters, config.task_iters), config.task_iters)
     legible_cap = jnp.where(has_warm, min(config.warm_iters, config.legible_iters), config.legible_iters)
+    if active is not None:
+        task_cap, legible_cap = jnp.where(active, task_cap, 0), jnp.where(active, legible_cap, 0)
     lr = jnp.where(has_warm, config.warm_learning_rate, config.learning_rate)
     expected, exp_status = predict_expected_paths(scene, weights, config, init_exp, iters=task_cap,
                                                   learning_rate=lr)

@@ -9,7 +9,8 @@ ground-truth perception and no wall-clock deadline:
   is frozen (masked);
 * every ``control_rate / replan_rate`` ticks the planner replans
   (:func:`~legibot_jax.optimize.plan_step`, warm-started from the last valid plan shifted by the time
-  since it was made) on the scene the planner node would build: static tables and walls, the observers
+  since it was made; a run that has ended plans no iterations, ``active=False``, so that it never holds the
+  vmapped lanes of its batch at its own iteration counts) on the scene the planner node would build: static tables and walls, the observers
   that do not sit at a table and the walking people as discs of ``person_radius`` (people predicted at
   their current velocity), O* with its head heading at that time; its circle capacity is the rollout's
   ``circle_slots`` (4: lone observers and walker slots; tables live in the distance grid), at most
@@ -480,6 +481,16 @@ def rollout_scene(scenario: Scenario, config: RolloutConfig, *, max_time: float 
                         map_sdf=f32(map_sdf), map_origin=f32(map_origin), map_resolution=f32(map_res), **route_kw)
 
 
+def ended_item(scene: RolloutScene, weights: Weights) -> tuple[RolloutScene, Weights]:
+    """A filler for a batch's empty slots: ``scene`` with ``max_time = 0``, a run that ends at its first row.
+
+    Its rollout records the start and ends before any replan, so a chunk of such runs (a vmapped
+    ``while_loop`` that stops when every member has ended) runs no period at all, and one beside real runs
+    only idles (masked). :func:`legibot_jax.batching.run_batches` takes it as ``pad``.
+    """
+    return scene._replace(max_time=jnp.zeros_like(scene.max_time)), weights
+
+
 def pad_scenes(scenes: list) -> list:
     """RolloutScenes whose ``route_field`` grids are padded (edge values) to the largest among them, so that
     they stack; ``route_size`` keeps each grid's own size, and no read goes past it."""
@@ -691,10 +702,11 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
             c = c._replace(driven=driven, last_xy=jnp.where(live, c.xy, c.last_xy))
         elapsed = jnp.where(c.has_plan, (c.k - c.plan_k).astype(f32) * f32(dt_c), 0.0)
         if _PER_LANE_WARM:  # the planner warm-starts every lane from its own last result (as LegibilityPlanner.plan)
-            plan = plan_step(scene, weights, c.path, c.expected, c.has_plan, elapsed, c.lanes, c.lane, config=pc)
+            plan = plan_step(scene, weights, c.path, c.expected, c.has_plan, elapsed, c.lanes, c.lane, live,
+                             config=pc)
             lanes, lane = plan.candidates, plan.start
         else:
-            plan = plan_step(scene, weights, c.path, c.expected, c.has_plan, elapsed, config=pc)
+            plan = plan_step(scene, weights, c.path, c.expected, c.has_plan, elapsed, active=live, config=pc)
             lanes, lane = c.lanes, c.lane
         ok = live & (plan.status != Status.NONFINITE_FALLBACK) & jnp.all(jnp.isfinite(plan.path))
         if config.record_plans:

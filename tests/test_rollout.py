@@ -426,6 +426,52 @@ def test_a_chunked_batch_is_the_batch_of_its_rollouts():
     assert e.value.field == "chunk"
 
 
+def test_a_batch_filler_ends_at_once_and_leaves_the_real_rollouts_as_they_are():
+    """``ended_item`` fills a batch's empty slots with a run that ends at its first row, beside real runs (the
+    third chunk of 2 holds one of each) and alone; the real runs' results are those of the batch padded with
+    copies, bit for bit, through ``run_batches`` too (its rate counts items, not slots). An ended run plans no
+    iterations (``plan_step(active=False)``), also where it would plan cold: before its first plan, or stalled
+    short of its goal (a plan that would otherwise hold every vmapped lane at the cold counts)."""
+    from legibot_jax.batching import run_batches
+    from legibot_jax.optimize import plan_step
+    from legibot_jax.rollout import ended_item, planner_scene, stack
+
+    scn = lj.load_scenario("toy-two-goals")
+    pc = scn.config.replace(horizon=4, task_iters=6, legible_iters=6, warm_iters=6, n_starts=1)
+    cfg = RolloutConfig(pc)
+    rs = rollout_scene(scn, cfg, max_time=1.0)
+    ws = [scn.weights._replace(lambda_sim=jnp.float32(v)) for v in (0.0, 5.0, 10.0, 20.0, 40.0)]
+    e_rs, e_w = ended_item(rs, ws[-1])
+    f = rollout_fn(cfg, 24, True, (), 2)
+    copies = jax.device_get(f(stack([rs] * 6), stack(ws + ws[-1:])))
+    filled = jax.device_get(f(stack([rs] * 5 + [e_rs]), stack(ws + [e_w])))
+    for a, b in zip(jax.tree_util.tree_leaves(copies), jax.tree_util.tree_leaves(filled)):
+        np.testing.assert_array_equal(np.asarray(a)[:5], np.asarray(b)[:5])
+    assert int(filled.n_rows[5]) == 1 and int(filled.replans[5]) == 0 and int(copies.replans[5]) > 0
+    alone = jax.device_get(f(stack([e_rs] * 6), stack([e_w] * 6)))
+    assert [int(n) for n in alone.n_rows] == [1] * 6 and int(np.sum(alone.replans)) == 0
+
+    make = lambda shard: rollout_fn(cfg, 24, True, shard, 2)  # noqa: E731
+    out, timing = run_batches(pc, [rs] * 5, ws, batch_size=4, make_fn=make, pad=ended_item)
+    same, _ = run_batches(pc, [rs] * 5, ws, batch_size=4, make_fn=make)
+    np.testing.assert_array_equal(out.trajectory, same.trajectory)
+    np.testing.assert_array_equal(out.trajectory, copies.trajectory[:5])
+    assert timing["batches"] == 2 and timing["plans"] == 5
+    assert timing["plans_per_s"] == pytest.approx(1 / timing["run_s"])  # one item after the first batch, not 4
+
+    sc = planner_scene(rs, jnp.float32(0.0), rs.scene.robot_xy, rs.scene.robot_yaw, jnp.zeros(2, jnp.float32))
+    t1 = pc.horizon + 1
+    zeros = (jnp.zeros((t1, 2), jnp.float32), jnp.zeros((pc.max_goals, t1, 2), jnp.float32))
+    for warm in (False, True):  # a first plan, and a warm one of a robot at rest at its start (stalled: cold)
+        live = plan_step(sc, ws[1], *zeros, jnp.asarray(warm), jnp.float32(0.0), config=pc)
+        ended = plan_step(sc, ws[1], *zeros, jnp.asarray(warm), jnp.float32(0.0), active=jnp.asarray(False),
+                          config=pc)
+        same = plan_step(sc, ws[1], *zeros, jnp.asarray(warm), jnp.float32(0.0), active=jnp.asarray(True), config=pc)
+        assert int(np.max(live.iterations)) == 6 and int(np.max(ended.iterations)) == 0
+        np.testing.assert_allclose(same.path, live.path, atol=1e-6)  # another program: float32 rounding
+        assert np.all(np.isfinite(ended.path))
+
+
 @pytest.mark.parametrize("name", ["crossing-pedestrian", "restaurant-s1-target0"])
 def test_rollout_clearance_is_the_loops_with_a_map(name):
     """The rollout's clearance is the run's ``min_clearance`` quantity (obstacles incl. the map grid and the walkers,

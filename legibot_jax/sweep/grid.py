@@ -26,7 +26,7 @@ from legibot_jax.batching import DEFAULT_BATCH, run_batches
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation._inputs import positive
 from legibot_jax.optimize import baseline_weights
-from legibot_jax.rollout import RolloutConfig, default_steps, pad_scenes, rollout_fn, rollout_scene
+from legibot_jax.rollout import RolloutConfig, default_steps, ended_item, pad_scenes, rollout_fn, rollout_scene
 from legibot_jax.scenario import Scenario, load_scenario
 from legibot_jax.sweep.ranges import DEFAULT_AXES, DEFAULT_LAMBDA_FOV, DEFAULT_LAMBDA_SIM, parse_axes
 from legibot_jax.sweep.result import SweepResult
@@ -161,7 +161,8 @@ def sweep(scenarios, lambda_sim=DEFAULT_LAMBDA_SIM, lambda_fov=DEFAULT_LAMBDA_FO
     grid = lambda a: a[:ng].reshape((S, N0, N1) + a.shape[1:])  # noqa: E731
     if not open_loop:
         out, timing = run_batches(cfg, items_s, items_w, batch_size=batch_size, devices=devices, progress=progress,
-                                  label="closed-loop sweep", make_fn=lambda shard: rollout_fn(rcfg, steps, True, shard))
+                                  label="closed-loop sweep", make_fn=lambda shard: rollout_fn(rcfg, steps, True, shard),
+                                  pad=ended_item)
         timing = {**timing, "rollouts_per_s": timing.pop("plans_per_s"), "steps": steps}
         return _closed_loop_result(scns, names, (g0, g1), cfg, beta, out, timing, grid, ng)
     out, timing = run_batches(cfg, items_s, items_w, batch_size=batch_size, devices=devices, progress=progress)
