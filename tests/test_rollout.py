@@ -453,8 +453,8 @@ def test_a_batch_filler_ends_at_once_and_leaves_the_real_rollouts_as_they_are():
 
     make = lambda shard: rollout_fn(cfg, 24, True, shard, 2)  # noqa: E731
     out, timing = run_batches(pc, [rs] * 5, ws, batch_size=4, make_fn=make, pad=ended_item)
-    same, _ = run_batches(pc, [rs] * 5, ws, batch_size=4, make_fn=make)
-    np.testing.assert_array_equal(out.trajectory, same.trajectory)
+    repeated, _ = run_batches(pc, [rs] * 5, ws, batch_size=4, make_fn=make)  # the default: the last item again
+    np.testing.assert_array_equal(out.trajectory, repeated.trajectory)
     np.testing.assert_array_equal(out.trajectory, copies.trajectory[:5])
     assert timing["batches"] == 2 and timing["plans"] == 5
     assert timing["plans_per_s"] == pytest.approx(1 / timing["run_s"])  # one item after the first batch, not 4
