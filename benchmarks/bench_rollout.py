@@ -148,7 +148,7 @@ def _plan_everything():
     saved = rollout.plan_step, grid.ended_item
 
     def plan_step(*args, active=None, **kw):
-        return saved[0](*args[:8], **kw)  # the 9th positional argument is `active`
+        return saved[0](*args, **kw)
 
     rollout.plan_step, grid.ended_item = plan_step, None
     try:

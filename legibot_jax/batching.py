@@ -210,21 +210,15 @@ def run_batches(config: PlannerConfig, scenes: list, weights: list, *, batch_siz
         sharing = (_every_leaf(scenes[0]), _every_leaf(weights[0]))
         fn = batched_planner(config, shard) if make_fn is None else make_fn(shard)
     nb = int(math.ceil(n / bs))
-    filler = None if pad is None or n % bs == 0 else pad(scenes[-1], weights[-1])
+    filler = (scenes[-1], weights[-1]) if pad is None or n % bs == 0 else pad(scenes[-1], weights[-1])
     outs = []
     t_first = t_rest = 0.0
     with tqdm(total=nb, desc=label, disable=not progress, dynamic_ncols=True, postfix="compiling…",
               bar_format="{desc} |{bar:24}| {n_fmt}/{total_fmt} batches{postfix}") as bar:
         for b in range(nb):
-            idx = np.arange(b * bs, (b + 1) * bs)
-            if filler is None:
-                idx = np.minimum(idx, n - 1)  # pad the last batch by repeating the last item
-                s_b, w_b = [scenes[i] for i in idx], [weights[i] for i in idx]
-            else:
-                s_b = [scenes[i] if i < n else filler[0] for i in idx]
-                w_b = [weights[i] if i < n else filler[1] for i in idx]
-            s = stack_items(s_b, sharing[0])
-            w = stack_items(w_b, sharing[1])
+            idx = range(b * bs, (b + 1) * bs)  # the last batch's empty slots get the filler
+            s = stack_items([scenes[i] if i < n else filler[0] for i in idx], sharing[0])
+            w = stack_items([weights[i] if i < n else filler[1] for i in idx], sharing[1])
             t0 = time.perf_counter()
             out = jax.block_until_ready(fn(s, w))
             dt = time.perf_counter() - t0

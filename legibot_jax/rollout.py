@@ -702,7 +702,7 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
             c = c._replace(driven=driven, last_xy=jnp.where(live, c.xy, c.last_xy))
         elapsed = jnp.where(c.has_plan, (c.k - c.plan_k).astype(f32) * f32(dt_c), 0.0)
         if _PER_LANE_WARM:  # the planner warm-starts every lane from its own last result (as LegibilityPlanner.plan)
-            plan = plan_step(scene, weights, c.path, c.expected, c.has_plan, elapsed, c.lanes, c.lane, live,
+            plan = plan_step(scene, weights, c.path, c.expected, c.has_plan, elapsed, c.lanes, c.lane, active=live,
                              config=pc)
             lanes, lane = plan.candidates, plan.start
         else:
