@@ -170,7 +170,9 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
 
     with :math:`P(G\mid q)` of :func:`goal_belief`, :math:`P_0 = 1/N` the uniform prior, :math:`v^*` the target
     observer's visibility, :math:`g_t` the travel gate, s the walker gate,
-    κ = ``config.belief_scale`` and c = ``config.belief_cap`` (c = 1: no cap; the hinge is a softplus of
+    κ = ``config.belief_scale`` and c the cap: ``config.belief_cap`` itself, or with
+    ``config.belief_cap_from = "prior"`` :math:`c = P_0 + c_{cfg}(1 - P_0)`, the same share of the way from the
+    prior to certainty whatever the number of goals (c = 1: no cap; the hinge is a softplus of
     temperature 0.02 while optimising). A step out of view costs what the observer believed before seeing
     anything; in view it costs the belief there, so entering the view toward an unintended table costs
     more than staying out of it. It depends only on positions; no h is needed (the belief saturates by
@@ -201,13 +203,13 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
     Returns:
         ``()``.
     """
-    c = config.belief_cap
     short = (lambda x: jnp.maximum(x, 0.0)) if exact else (lambda x: 0.02 * jax.nn.softplus(x / 0.02))
     q = path[1:]
     p = goal_belief(q, scene, beta)  # (G, T)
     p_star = p[scene.target]  # (T,)
     is_target = jnp.arange(scene.goals.shape[0]) == scene.target
     p0 = 1.0 / jnp.maximum(jnp.sum(scene.goal_mask | is_target), 1)
+    c = config.belief_cap if config.belief_cap_from == "absolute" else p0 + (1.0 - p0) * config.belief_cap
     obs, has_obs = cp.target_observer(scene)
     vis = jnp.where(has_obs, cp.visibility(q, obs, config.vis_sharpness, exact), 1.0)
     step = vis * short(c - p_star) + (1.0 - vis) * short(c - p0)  # (T,)

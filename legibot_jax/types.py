@@ -220,6 +220,8 @@ BELIEF_BUDGET = 0.18
 SIM_FORMS = ("default", "paper", "belief")
 #: Values of ``PlannerConfig.observers``: who must read the robot's intent.
 OBSERVER_SETS = ("target", "all")
+#: Values of ``PlannerConfig.belief_cap_from``: where the belief form's cap c is measured from.
+BELIEF_CAP_FROM = ("absolute", "prior")
 #: The base models, one set for the planner (:attr:`PlannerConfig.kinematics`), a scenario's
 #: ``robot.kinematics`` and the command limits (:class:`~legibot_jax.control.limits.RobotLimits`).
 KINEMATICS = ("holonomic", "unicycle")
@@ -314,8 +316,12 @@ class PlannerConfig:
         observers: Who must read the robot's intent: "target" (O* only, as in the paper) or "all" (also
             every other diner who sees the robot must read that it is not coming to them).
         belief_scale: κ of the "belief" form: the cost of a step that leaves the observer no belief in G*.
-        belief_cap: c of the "belief" form, in (0, 1]: a step costs only the shortfall of P(G*) below c
-            (1: no cap).
+        belief_cap: c of the "belief" form, in (0, 1]: a step costs only the shortfall of P(G*) below the
+            cap (1: no cap), which is c itself or, with ``belief_cap_from = "prior"``, c of the way from the
+            uniform prior to certainty.
+        belief_cap_from: Where ``belief_cap`` is measured from: "absolute" (the cap is c) or "prior" (the cap
+            is P_0 + c·(1 − P_0), with P_0 = 1/N the prior of a scene's N goals, so that c asks the same
+            share of the observer's possible gain whatever the number of tables).
         belief_budget: ε of the "belief" form's detour budget (default :data:`BELIEF_BUDGET` = 0.18), or None
             (``false`` in TOML): no budget. The form's weight fades (smoothstep) from full at a detour of ε − 0.05
             to 0 at ε, where the detour is the scene's :attr:`Scene.detour`: (distance driven since the delivery
@@ -361,6 +367,7 @@ class PlannerConfig:
     observers: str = "target"
     belief_scale: float = 4.0
     belief_cap: float = 0.6
+    belief_cap_from: str = "absolute"
     belief_budget: float | None = BELIEF_BUDGET
     max_goals: int = 4
     max_observers: int = 4
@@ -427,6 +434,9 @@ class PlannerConfig:
         if (not isinstance(self.belief_cap, (int, float)) or isinstance(self.belief_cap, bool)
                 or not 0 < self.belief_cap <= 1):
             raise InputError("planner.belief_cap", "a number in (0, 1]", self.belief_cap)
+        if self.belief_cap_from not in BELIEF_CAP_FROM:
+            raise InputError("planner.belief_cap_from", " or ".join(f'"{f}"' for f in BELIEF_CAP_FROM),
+                             self.belief_cap_from)
         b = self.belief_budget
         if b is False:  # TOML has no null: `belief_budget = false` is no budget
             b = None

@@ -280,7 +280,8 @@ def test_sim_form_and_observers_are_read_from_toml_and_bad_values_name_the_key(t
     assert lj.load_scenario(_toml_with(tmp_path, belief_budget=False)).config.budget is None  # TOML has no null
     for kw, field in ((dict(sim_form="literal"), "planner.sim_form"), (dict(observers="everyone"), "planner.observers"),
                       (dict(sim_form="paper", observers="all"), "planner.observers"),
-                      (dict(belief_cap=1.5), "planner.belief_cap")):
+                      (dict(belief_cap=1.5), "planner.belief_cap"),
+                      (dict(belief_cap_from="relative"), "planner.belief_cap_from")):
         with pytest.raises(InputError, match=field.replace(".", r"\.")) as e:
             lj.load_scenario(_toml_with(tmp_path, **kw))
         assert e.value.field == field and str(e.value.source).endswith("scene.toml")
@@ -430,6 +431,25 @@ def test_the_belief_budget_fades_the_form_as_the_delivery_spends_it():
     assert at(0.0) == pytest.approx(free) and at(0.13) == pytest.approx(free)  # full weight up to ε − 0.05
     assert free > at(0.15) > at(0.17) > 0.0  # then a smooth fade
     assert at(0.18) == 0.0 and at(0.5) == 0.0  # and nothing once the budget is spent
+
+
+def test_a_cap_from_the_prior_is_the_same_share_of_the_way_to_certainty_for_any_number_of_goals():
+    w = lj.make_weights()
+    for who in ("target", "all"):
+        cfg, scene = _two_tables(who, sim_form="belief")
+        three = lj.make_scene(cfg, goals=np.array([[4.0, 0.0], [0.0, 4.0], [-3.0, 2.0]]), target=0, robot_xy=(0.0, 0.0),
+                              observers=np.asarray(scene.observers)[:2])
+        for sc, p0 in ((scene, 1 / 2), (three, 1 / 3)):
+            path, ctx = _toward(sc, cfg, 1), _ctx(sc, cfg)
+            rel = cfg.replace(belief_cap_from="prior", belief_cap=0.5)
+            cap = p0 + 0.5 * (1 - p0)  # 0.75 with two goals, 2/3 with three
+            for exact in (False, True):
+                got = float(belief_sim(path, sc, w, ctx, rel, exact))
+                assert got == pytest.approx(float(belief_sim(path, sc, w, ctx, cfg.replace(belief_cap=cap), exact)),
+                                            rel=1e-6)
+                assert got > float(belief_sim(path, sc, w, ctx, cfg.replace(belief_cap=0.5), exact)) > 0.0
+    with pytest.raises(InputError, match="planner.belief_cap_from"):
+        lj.PlannerConfig(belief_cap_from="certainty")
 
 
 def test_the_planner_node_tracks_the_deliverys_detour():
