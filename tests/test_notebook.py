@@ -52,19 +52,22 @@ def test_pair_is_in_sync_and_kernel_pinned():
 OUTPUT_TYPES = ("stream", "display_data", "execute_result", "error")
 
 
-def _run_cell(km, kc, source: str, timeout: float, quiet: float = 30.0) -> list:
+def _run_cell(km, kc, source: str, timeout: float, quiet: float = 30.0, settle: float = 10.0) -> list:
     """Execute one code cell; returns its outputs (nbformat nodes), in the order the kernel sent them.
 
     Waits for the execute reply on the shell channel and the "idle" status on IOPub, reading both with
-    ``zmq_poll`` (level-triggered). After ``quiet`` seconds without a message it sends a ``kernel_info``
-    request: a cell that compiles for minutes prints nothing, and a request makes the kernel's event loop read
-    its sockets, so nothing it holds stays unsent. Raises TimeoutError after ``timeout`` seconds and
-    RuntimeError if the kernel dies.
+    ``zmq_poll`` (level-triggered), and for the status at most ``settle`` seconds once the reply is in (the
+    kernel sends it last; nbclient's ``iopub_timeout`` is the same guard). After ``quiet`` seconds without a
+    message it sends a ``kernel_info`` request: a cell that compiles for minutes prints nothing, and a request
+    makes the kernel's event loop read its sockets, so nothing it holds stays unsent. Raises TimeoutError after
+    ``timeout`` seconds and RuntimeError if the kernel dies.
     """
     msg_id = kc.execute(source, allow_stdin=False, stop_on_error=True)
     outputs, idle, reply = [], False, None
     deadline, last = time.monotonic() + timeout, time.monotonic()
     while not (idle and reply is not None):
+        if reply is not None and time.monotonic() > replied + settle:
+            break
         if time.monotonic() > deadline:
             raise TimeoutError(f"notebook cell ran past {timeout:.0f} s:\n{source[:200]}")
         got = False
@@ -78,7 +81,7 @@ def _run_cell(km, kc, source: str, timeout: float, quiet: float = 30.0) -> list:
                 continue
             kind = msg["msg_type"]
             if channel is kc.shell_channel:
-                reply = msg
+                reply, replied = msg, time.monotonic()
             elif kind == "status":
                 idle = msg["content"]["execution_state"] == "idle"
             elif kind == "clear_output":
