@@ -11,8 +11,9 @@ ground-truth perception and no wall-clock deadline:
   (:func:`~legibot_jax.optimize.plan_step`, warm-started from the last valid plan shifted by the time
   since it was made; a run that has ended plans no iterations, ``active=False``, so that it never holds the
   vmapped lanes of its batch at its own iteration counts) on the scene the planner node would build: static
-  tables and walls, the observers that do not sit at a table and the walking people as discs of ``person_radius`` (people predicted at
-  their current velocity), O* with its head heading at that time; its circle capacity is the rollout's
+  tables and walls, the observers that do not sit at a table and the walking people as discs of
+  ``person_radius`` (people predicted at their current velocity), O* with its head heading at that time; its
+  circle capacity is the rollout's
   ``circle_slots`` (4: lone observers and walker slots; tables live in the distance grid), at most
   ``planner.max_circles`` (a scenario's config fits it to its people and observers: 4 for every built-in,
   as in the Python loop): empty slots add nothing to the costs but cost time in every iteration;

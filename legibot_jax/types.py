@@ -227,15 +227,25 @@ BELIEF_CAP_FROM = ("absolute", "prior")
 KINEMATICS = ("holonomic", "unicycle")
 
 
+def check_choice(value, allowed, field: str):
+    """Return ``value`` if it is one of ``allowed`` (a sequence of words).
+
+    Raises:
+        InputError: naming ``field`` and the allowed words (``"a", "b" or "c"``), otherwise.
+    """
+    if value not in allowed:
+        words = [f'"{a}"' for a in allowed]
+        raise InputError(field, " or ".join(filter(None, (", ".join(words[:-1]), words[-1]))), value)
+    return value
+
+
 def check_kinematics(value, field: str = "planner.kinematics") -> str:
     """Return ``value`` if it is one of :data:`KINEMATICS`.
 
     Raises:
         InputError: naming ``field``, otherwise.
     """
-    if value not in KINEMATICS:
-        raise InputError(field, " or ".join(f'"{k}"' for k in KINEMATICS), value)
-    return value
+    return check_choice(value, KINEMATICS, field)
 
 #: Largest accepted value of each size-like :class:`PlannerConfig` field (the README's Limits table),
 #: chosen so that one planner's compile and memory stay modest on a 2-core / 24 GB machine: the
@@ -380,17 +390,13 @@ class PlannerConfig:
     max_accel: float = 0.5
 
     def __post_init__(self):
-        if self.optimizer not in DEFAULT_ITERS:
-            raise InputError("planner.optimizer", " or ".join(f'"{k}"' for k in DEFAULT_ITERS), self.optimizer)
+        check_choice(self.optimizer, tuple(DEFAULT_ITERS), "planner.optimizer")
         for name, default in zip(("task_iters", "legible_iters", "warm_iters"), DEFAULT_ITERS[self.optimizer]):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, default)
-        if self.warm_start not in ("path", "lanes"):
-            raise InputError("planner.warm_start", '"path" or "lanes"', self.warm_start)
-        if self.derivative not in ("implicit", "unrolled"):
-            raise InputError("planner.derivative", '"implicit" or "unrolled"', self.derivative)
-        if self.loop not in ("fixed", "while", "scan"):
-            raise InputError("planner.loop", '"fixed", "while" or "scan"', self.loop)
+        check_choice(self.warm_start, ("path", "lanes"), "planner.warm_start")
+        check_choice(self.derivative, ("implicit", "unrolled"), "planner.derivative")
+        check_choice(self.loop, ("fixed", "while", "scan"), "planner.loop")
 
         ints = ("horizon", "task_iters", "legible_iters", "warm_iters", "n_starts", "max_goals", "max_observers",
                 "max_circles", "max_segments")
@@ -417,14 +423,10 @@ class PlannerConfig:
                 raise InputError(f"planner.{name}", "a positive finite number", v)
         if self.horizon < 3:
             raise InputError("planner.horizon", "an integer ≥ 3", self.horizon)
-        if self.sim_reference not in ("goal", "path"):
-            raise InputError("planner.sim_reference", '"goal" or "path"', self.sim_reference)
-        if self.unseen_h not in ("path", "start"):
-            raise InputError("planner.unseen_h", '"path" or "start"', self.unseen_h)
-        if self.sim_form not in SIM_FORMS:
-            raise InputError("planner.sim_form", " or ".join(f'"{f}"' for f in SIM_FORMS), self.sim_form)
-        if self.observers not in OBSERVER_SETS:
-            raise InputError("planner.observers", " or ".join(f'"{f}"' for f in OBSERVER_SETS), self.observers)
+        check_choice(self.sim_reference, ("goal", "path"), "planner.sim_reference")
+        check_choice(self.unseen_h, ("path", "start"), "planner.unseen_h")
+        check_choice(self.sim_form, SIM_FORMS, "planner.sim_form")
+        check_choice(self.observers, OBSERVER_SETS, "planner.observers")
         if self.sim_form == "paper" and self.observers != "target":
             raise InputError("planner.observers", '"target" with planner.sim_form = "paper" (the paper '
                              "models one observer)", self.observers)
@@ -434,9 +436,7 @@ class PlannerConfig:
         if (not isinstance(self.belief_cap, (int, float)) or isinstance(self.belief_cap, bool)
                 or not 0 < self.belief_cap <= 1):
             raise InputError("planner.belief_cap", "a number in (0, 1]", self.belief_cap)
-        if self.belief_cap_from not in BELIEF_CAP_FROM:
-            raise InputError("planner.belief_cap_from", " or ".join(f'"{f}"' for f in BELIEF_CAP_FROM),
-                             self.belief_cap_from)
+        check_choice(self.belief_cap_from, BELIEF_CAP_FROM, "planner.belief_cap_from")
         b = self.belief_budget
         if b is False:  # TOML has no null: `belief_budget = false` is no budget
             b = None
