@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from legibot_jax import cost_primitives as cp
+from legibot_jax.geometry import safe_norm
 from legibot_jax.cost_primitives import all_visibility, diner_goals, other_observers  # noqa: F401  (re-exported)
 from legibot_jax.types import OBSERVER_SETS, SIM_FORMS  # noqa: F401  (the accepted values, re-exported)
 
@@ -158,6 +159,42 @@ def goal_belief(q: jax.Array, scene, beta: float = 1.0) -> jax.Array:
 
 #: Width of the belief form's budget fade (``PlannerConfig.belief_budget``), as a fraction of the route.
 BUDGET_FADE = 0.05
+#: m: the shortest straight route :func:`plan_detour` divides by (a delivery that begins at its goal).
+MIN_ROUTE = 0.5
+
+
+def plan_detour(path: jax.Array, scene, ctx, exact: bool = False) -> jax.Array:
+    r"""The delivery's detour with what the plan commits to (``belief_budget_from = "plan"``).
+
+    .. math::
+
+        \hat\delta(\xi) = \delta + \frac{\big[\ell(\xi) + \lVert \xi_w - \tilde\xi^{G^*}_w\rVert
+            - \ell(\tilde\xi^{G^*})\big]_+}{\max(\lVert S - G^*\rVert - d_{arrive},\ 0.5)}
+
+    with δ the detour already driven (:attr:`~legibot_jax.types.Scene.detour`), ℓ a path's length over the
+    horizon, ξ̃^{G*} the expected path to G* (C_Task's optimum, which goes round the obstacles in reach) and S the
+    delivery's origin. The numerator is the length the plan adds if the robot then rejoins the expected path at
+    its end: a plan that sidesteps now pays for it in ℓ, and one that ends away from the expected path pays the
+    way back, so it cannot promise to catch up after the horizon. (Measured against the straight line from the
+    plan's end to G* instead, a plan ending on the far side of a table looked cheap; README "A budget read from the
+    plan".) The straight route in the denominator is no longer than the geodesic one that δ divides by, so the
+    committed part is not undercounted.
+
+    Args:
+        path: ``(T+1, 2)``.
+        scene: Scene (``detour``, ``target``, ``goals``, ``origin_xy``, ``arrive_distance``).
+        ctx: CostContext (``expected``).
+        exact: A hard hinge (report) or a softplus of temperature 0.01 (optimise).
+
+    Returns:
+        ``()`` the detour as a fraction of the route.
+    """
+    ref = ctx.expected[scene.target]
+    length = lambda p: jnp.sum(safe_norm(p[1:] - p[:-1]))  # noqa: E731
+    extra = length(path) + safe_norm(path[-1] - ref[-1]) - length(ref)
+    extra = jnp.maximum(extra, 0.0) if exact else 0.01 * jax.nn.softplus(extra / 0.01)
+    route = jnp.maximum(safe_norm(scene.origin_xy - scene.goals[scene.target]) - scene.arrive_distance, MIN_ROUTE)
+    return scene.detour + extra / route
 
 
 def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False, *, beta: float = 1.0) -> jax.Array:
@@ -181,7 +218,12 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
 
     With ``config.belief_budget = ε`` the whole term is multiplied by :math:`s_b = \mathrm{smoothstep}((ε - δ) /
     0.05)`, δ the delivery's detour so far (``scene.detour``): 1 up to δ = ε − 0.05, 0 from δ = ε on, so the
-    robot stops paying path for legibility once the delivery has spent its budget. s_b is a constant of the plan.
+    robot stops paying path for legibility once the delivery has spent its budget. s_b is a constant of the plan,
+    unless ``config.belief_budget_from = "plan"``: then δ also counts what the plan commits to
+    (:func:`plan_detour`), s_b depends on the path, and the term is
+    :math:`C(\xi) + (1 - s_b)\,[C(\tilde\xi^{G^*}) - C(\xi)]_+`: a plan past its budget pays the larger of its
+    own cost and the expected path's, so the legibility it buys beyond ξ̃^{G*}'s stops counting, and the fade never
+    makes a longer path cheaper (a plain fade of a cost to 0 would reward spending past the budget).
 
     Every step counts the same: the form ignores ``weights.sim_early``. Its steps are shortfalls, so
     weighting the early ones more (:func:`~legibot_jax.cost_primitives.early_weights`) makes a plan that
@@ -203,6 +245,26 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
     Returns:
         ``()``.
     """
+    walker = cp.walker_gate(scene, ctx.expected[scene.target], config)
+    if config.budget is not None and config.belief_budget_from == "plan":
+        s_b = _budget_fade(config.budget, plan_detour(path, scene, ctx, exact))
+        ref = _belief_shortfall(ctx.expected[scene.target], scene, config, exact, beta)
+        own = _belief_shortfall(path, scene, config, exact, beta)
+        return config.belief_scale * walker * (own + (1.0 - s_b) * jnp.maximum(ref - own, 0.0))
+    scale = config.belief_scale
+    if config.budget is not None:  # s_b: fade out as the delivery's detour reaches its budget
+        scale = scale * _budget_fade(config.budget, scene.detour)
+    return scale * walker * _belief_shortfall(path, scene, config, exact, beta)
+
+
+def _budget_fade(budget: float, detour: jax.Array) -> jax.Array:
+    """s_b of :func:`belief_sim`: smoothstep((ε − δ) / ``BUDGET_FADE``), 1 up to δ = ε − 0.05 and 0 from ε on."""
+    x = jnp.clip((budget - detour) / BUDGET_FADE, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _belief_shortfall(path: jax.Array, scene, config, exact: bool, beta: float) -> jax.Array:
+    """:func:`belief_sim`'s sum over the steps, Σ_t g_t [...], before κ, the walker gate and the budget."""
     short = (lambda x: jnp.maximum(x, 0.0)) if exact else (lambda x: 0.02 * jax.nn.softplus(x / 0.02))
     q = path[1:]
     p = goal_belief(q, scene, beta)  # (G, T)
@@ -222,8 +284,4 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
         v_all = all_visibility(q, scene, config.vis_sharpness, exact)  # (O, T)
         step = step + jnp.sum(jnp.where(others[:, None], v_all * wrong, 0.0), axis=0) / jnp.maximum(jnp.sum(others), 1)
     gate = cp.travel_gate(q, scene, exact)
-    scale = config.belief_scale
-    if config.budget is not None:  # s_b: fade out as the delivery's detour reaches its budget
-        x = jnp.clip((config.budget - scene.detour) / BUDGET_FADE, 0.0, 1.0)
-        scale = scale * x * x * (3.0 - 2.0 * x)
-    return scale * cp.walker_gate(scene, ctx.expected[scene.target], config) * jnp.sum(gate * step)
+    return jnp.sum(gate * step)

@@ -222,6 +222,8 @@ SIM_FORMS = ("default", "paper", "belief")
 OBSERVER_SETS = ("target", "all")
 #: Values of ``PlannerConfig.belief_cap_from``: where the belief form's cap c is measured from.
 BELIEF_CAP_FROM = ("absolute", "prior")
+#: Values of ``PlannerConfig.belief_budget_from``: which detour the belief form's budget reads.
+BELIEF_BUDGET_FROM = ("driven", "plan")
 #: The base models, one set for the planner (:attr:`PlannerConfig.kinematics`), a scenario's
 #: ``robot.kinematics`` and the command limits (:class:`~legibot_jax.control.limits.RobotLimits`).
 KINEMATICS = ("holonomic", "unicycle")
@@ -339,6 +341,13 @@ class PlannerConfig:
             node and the JAX rollout track. Legibility then stops spending path once the delivery has spent its
             budget. The other forms have no budget (:attr:`budget` is None): they ignore the default, and any
             other value is an InputError.
+        belief_budget_from: Which detour the budget reads: "driven" (default: :attr:`Scene.detour`, a constant
+            of each plan, so the budget closes only once the detour has been driven) or "plan" (that detour plus
+            what the plan itself commits to beyond the expected path to G*: its length plus the way back from its
+            end to ξ̃^{G*}'s, less ξ̃^{G*}'s length, over the straight route from the delivery's origin;
+            :func:`legibot_jax.legibility_objectives.plan_detour`). With "plan" the fade depends on the path, so
+            the optimiser trades legibility against the path it commits to; past the budget a plan pays the
+            larger of its own C_Sim and ξ̃^{G*}'s, so a longer path is never cheaper.
         max_goals: Goal capacity G.
         max_observers: Observer capacity O.
         max_circles: Circle capacity C: moving people (static circles go to the grid).
@@ -379,6 +388,7 @@ class PlannerConfig:
     belief_cap: float = 0.6
     belief_cap_from: str = "absolute"
     belief_budget: float | None = BELIEF_BUDGET
+    belief_budget_from: str = "driven"
     max_goals: int = 4
     max_observers: int = 4
     max_circles: int = 16
@@ -437,6 +447,7 @@ class PlannerConfig:
                 or not 0 < self.belief_cap <= 1):
             raise InputError("planner.belief_cap", "a number in (0, 1]", self.belief_cap)
         check_choice(self.belief_cap_from, BELIEF_CAP_FROM, "planner.belief_cap_from")
+        check_choice(self.belief_budget_from, BELIEF_BUDGET_FROM, "planner.belief_budget_from")
         b = self.belief_budget
         if b is False:  # TOML has no null: `belief_budget = false` is no budget
             b = None

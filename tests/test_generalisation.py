@@ -21,7 +21,8 @@ from legibot_jax.evaluation.metrics import point_clearance
 from legibot_jax.evaluation.observer import GeodesicField, cost_to_go, goal_posterior
 from legibot_jax import costs
 from legibot_jax.evaluation.legibility import legibility_score
-from legibot_jax.legibility_objectives import belief_sim, diner_goals, paper_fov, paper_sim, paper_sim_term
+from legibot_jax.legibility_objectives import (belief_sim, diner_goals, paper_fov, paper_sim, paper_sim_term,
+                                               plan_detour)
 from legibot_jax.scenario import Goal, Observer, RobotSpec, Scenario
 from legibot_jax.scenario_random import (random_restaurant, random_restaurant_spec, random_restaurants,
                                          scenario_toml, target_sees_start, write_random_restaurants)
@@ -281,7 +282,8 @@ def test_sim_form_and_observers_are_read_from_toml_and_bad_values_name_the_key(t
     for kw, field in ((dict(sim_form="literal"), "planner.sim_form"), (dict(observers="everyone"), "planner.observers"),
                       (dict(sim_form="paper", observers="all"), "planner.observers"),
                       (dict(belief_cap=1.5), "planner.belief_cap"),
-                      (dict(belief_cap_from="relative"), "planner.belief_cap_from")):
+                      (dict(belief_cap_from="relative"), "planner.belief_cap_from"),
+                      (dict(belief_budget_from="predicted"), "planner.belief_budget_from")):
         with pytest.raises(InputError, match=field.replace(".", r"\.")) as e:
             lj.load_scenario(_toml_with(tmp_path, **kw))
         assert e.value.field == field and str(e.value.source).endswith("scene.toml")
@@ -431,6 +433,46 @@ def test_the_belief_budget_fades_the_form_as_the_delivery_spends_it():
     assert at(0.0) == pytest.approx(free) and at(0.13) == pytest.approx(free)  # full weight up to ε − 0.05
     assert free > at(0.15) > at(0.17) > 0.0  # then a smooth fade
     assert at(0.18) == 0.0 and at(0.5) == 0.0  # and nothing once the budget is spent
+
+
+def test_a_budget_read_from_the_plan_prices_the_detour_the_plan_commits_to():
+    w = lj.make_weights()
+    cfg, scene = _two_tables(sim_form="belief")
+    ctx = _ctx(scene, cfg)  # the expected paths are straight lines
+    ref = ctx.expected[scene.target]
+    g = np.asarray(scene.goals[scene.target])
+    route = np.linalg.norm(np.asarray(scene.origin_xy) - g) - float(scene.arrive_distance)
+    for d in (0.0, 0.1):  # the expected path commits nothing beyond itself: the detour already driven
+        assert float(plan_detour(ref, scene._replace(detour=jnp.float32(d)), ctx, exact=True)) == pytest.approx(d, abs=1e-3)
+    # a path 0.3 m to the side of the expected one from its first waypoint on, by hand
+    side = ref.at[1:, 1].add(0.3)
+    r, sd = np.asarray(ref), np.asarray(side)
+    length = lambda p: np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))  # noqa: E731
+    want = 0.05 + (length(sd) + 0.3 - length(r)) / route  # and 0.3 m back to the expected path's end
+    sc = scene._replace(detour=jnp.float32(0.05))
+    assert want > 0.1 and float(plan_detour(side, sc, ctx, exact=True)) == pytest.approx(want, abs=1e-3)  # safe_norm's ε
+    soft = float(plan_detour(side, sc, ctx))
+    assert want - 1e-3 <= soft <= want + 0.01 * math.log(2) / route + 1e-3
+    # "driven" reads the scene's detour only; "plan" fades the form for a path that commits past the budget
+    driven = cfg.replace(belief_budget=0.18)
+    planned = driven.replace(belief_budget_from="plan")
+    wrong = _toward(scene, cfg, 1)  # toward the wrong table: 0.96 m, ending 4.1 m from the expected path's end
+    for exact in (False, True):
+        at_ref = float(belief_sim(ref, scene, w, ctx, driven, exact))
+        assert float(belief_sim(wrong, scene, w, ctx, driven, exact)) > at_ref + 0.1
+        # past its budget a plan pays the larger of its own cost and the expected path's: a longer path is never
+        # cheaper (here its own, since it reads worse)
+        own = float(belief_sim(wrong, scene, w, ctx, driven, exact))
+        assert float(belief_sim(wrong, scene, w, ctx, planned, exact)) == pytest.approx(max(own, at_ref), rel=1e-5)
+        assert float(belief_sim(ref, scene, w, ctx, planned, exact)) == pytest.approx(at_ref, rel=1e-5)
+    # inside the fade the form depends on the path: finite, correct gradients
+    fade = scene._replace(detour=jnp.float32(0.03))
+    assert 0.13 < float(plan_detour(side, fade, ctx)) < 0.18
+    f = lambda x: belief_sim(ref.at[1:].set(x), fade, w, ctx, planned)  # noqa: E731
+    check_grads(f, (side[1:],), order=1, modes=("rev",), atol=2e-2, rtol=2e-2)
+    assert np.all(np.isfinite(np.asarray(jax.grad(f)(side[1:]))))
+    with pytest.raises(InputError, match="planner.belief_budget_from"):
+        lj.PlannerConfig(belief_budget_from="predicted")
 
 
 def test_a_cap_from_the_prior_is_the_same_share_of_the_way_to_certainty_for_any_number_of_goals():
