@@ -548,15 +548,17 @@ def test_the_rollout_reads_the_detour_as_the_planner_node_does():
 
 @pytest.fixture(scope="module")
 def budget_runs():
-    """random-s1000-042 in the Python loop, the belief form without and with ε = 0.18, and its shortest route."""
+    """random-s1000-042 in the Python loop, the belief form without and with ε = 0.18, with ε = 0.25 read from the
+    plan (key "plan"), and its shortest route."""
     from legibot_jax.sim import simulate
 
     scn = random_restaurant(1000, 42)
     runs = {}
-    for budget in (None, 0.18):
-        planner = {**scn.planner, "sim_form": "belief", "belief_budget": budget, "grid_shape": (401, 401)}
+    for key, budget in ((None, {"belief_budget": None}), (0.18, {"belief_budget": 0.18}),
+                        ("plan", {"belief_budget": 0.25, "belief_budget_from": "plan"})):
+        planner = {**scn.planner, "sim_form": "belief", "grid_shape": (401, 401), **budget}
         s = dataclasses.replace(scn, planner=planner)
-        runs[budget] = (s, simulate(s, "legible", deadline=float("inf")))
+        runs[key] = (s, simulate(s, "legible", deadline=float("inf")))
     route = GeodesicField(scn)(scn.robot.xy[None])[0, scn.target_index] - scn.robot.arrive_distance
     return runs, route
 
@@ -570,6 +572,20 @@ def test_the_belief_budget_bounds_the_path_where_no_route_within_it_is_more_legi
     length = {b: run.path_length for b, (_, run) in runs.items()}
     assert length[None] > 1.5 * route  # the form alone spends far beyond any budget ...
     assert length[0.18] < 0.8 * length[None] and length[0.18] < 1.4 * route  # ... and with one it stops
+
+
+def test_a_budget_read_from_the_plan_closes_before_the_detour_is_driven(budget_runs):
+    """The driven budget closes only once the detour has been driven, and the plans' momentum carries the run to
+    1.34 × its route; priced inside each plan (``belief_budget_from = "plan"``, ε = 0.25) the run stays near its
+    route and reads better (measured: 2.69 m against 3.48 m, route 2.59 m; L_soft 0.501 against 0.474, the
+    baseline's 0.504)."""
+    runs, route = budget_runs
+    (s_driven, driven), (s_plan, planned) = runs[0.18], runs["plan"]
+    assert s_plan.config.belief_budget_from == "plan" and s_driven.config.belief_budget_from == "driven"
+    assert planned.reached and planned.collisions == 0
+    assert planned.path_length < 0.85 * driven.path_length and planned.path_length < 1.15 * route
+    soft = {k: legibility_score(s, r.trajectory, mode="soft") for k, (s, r) in (("driven", runs[0.18]), ("plan", runs["plan"]))}
+    assert soft["plan"] > soft["driven"] + 0.01, soft
 
 
 def test_the_jax_rollout_spends_the_budget_as_the_python_loop_does(budget_runs):
