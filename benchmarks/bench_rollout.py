@@ -28,7 +28,8 @@ Environment:
         default beside successive pruning in every replan (``prune_keep = 2, prune_warm = true``), alternated
         (LEGIBOT_BENCH_ROUNDS rounds, default 2, best of each), and the sweep row projects the pruned rate; "form"
         does the same for the previous default objective (``sim_form = "default"``) beside today's (the belief
-        form with its detour budget).
+        form with its detour budget), and ``cap`` for the belief form's cap and budget before the twentieth session
+        (an absolute cap of 0.6, the budget read from the detour driven) beside today's.
     LEGIBOT_BENCH_HOST_DEVICES: split the CPU into this many XLA host devices
         (``--xla_force_host_platform_device_count``, set before jax is imported) and shard every batch across
         them (the sweep's ``shard_map``); default 1.
@@ -52,6 +53,9 @@ ALTERNATED = {
     "prune": (("the default (every lane to the end)", {}), ("prune_keep = 2, prune_warm = true", PRUNED)),
     "form": (('sim_form = "default" (the default until 2026-12-24)', {"sim_form": "default"}),
              ('the default: sim_form = "belief", belief_budget = 0.18', {})),
+    "cap": (('absolute cap 0.6, driven budget (the default until the twentieth session)',
+             {"belief_cap_from": "absolute", "belief_cap": 0.6, "belief_budget_from": "driven"}),
+            ("the default: cap 0.5 from the prior, budget read from the plan", {})),
 }
 TUNE_SCENARIO = "restaurant-s2-target0"
 TUNE_TARGET = 0.9

@@ -25,8 +25,8 @@ import jax
 import jax.numpy as jnp
 
 from legibot_jax import cost_primitives as cp
-from legibot_jax.geometry import safe_norm
 from legibot_jax.cost_primitives import all_visibility, diner_goals, other_observers  # noqa: F401  (re-exported)
+from legibot_jax.geometry import safe_norm
 from legibot_jax.types import OBSERVER_SETS, SIM_FORMS  # noqa: F401  (the accepted values, re-exported)
 
 #: Smoothing of norms in the paper form, m or m/s: tiny, so values are the written ones to ~1e-12.

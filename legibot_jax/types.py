@@ -328,12 +328,13 @@ class PlannerConfig:
         observers: Who must read the robot's intent: "target" (O* only, as in the paper) or "all" (also
             every other diner who sees the robot must read that it is not coming to them).
         belief_scale: κ of the "belief" form: the cost of a step that leaves the observer no belief in G*.
-        belief_cap: c of the "belief" form, in (0, 1]: a step costs only the shortfall of P(G*) below the
-            cap (1: no cap), which is c itself or, with ``belief_cap_from = "prior"``, c of the way from the
-            uniform prior to certainty.
-        belief_cap_from: Where ``belief_cap`` is measured from: "absolute" (the cap is c) or "prior" (the cap
-            is P_0 + c·(1 − P_0), with P_0 = 1/N the prior of a scene's N goals, so that c asks the same
-            share of the observer's possible gain whatever the number of tables).
+        belief_cap: c of the "belief" form, in (0, 1] (default 0.5): a step costs only the shortfall of P(G*)
+            below the cap (1: no cap), which is c of the way from the uniform prior to certainty, or with
+            ``belief_cap_from = "absolute"`` c itself (0.6 was the default with "absolute" until 2026-12-24).
+        belief_cap_from: Where ``belief_cap`` is measured from: "prior" (default since 2026-12-24, twentieth
+            session: the cap is P_0 + c·(1 − P_0), with P_0 = 1/N the prior of a scene's N goals, so that c asks
+            the same share of the observer's possible gain whatever the number of tables; 0.75 with two goals and
+            c = 0.5) or "absolute" (the cap is c).
         belief_budget: ε of the "belief" form's detour budget (default :data:`BELIEF_BUDGET` = 0.18), or None
             (``false`` in TOML): no budget. The form's weight fades (smoothstep) from full at a detour of ε − 0.05
             to 0 at ε, where the detour is the scene's :attr:`Scene.detour`: (distance driven since the delivery
@@ -341,11 +342,12 @@ class PlannerConfig:
             node and the JAX rollout track. Legibility then stops spending path once the delivery has spent its
             budget. The other forms have no budget (:attr:`budget` is None): they ignore the default, and any
             other value is an InputError.
-        belief_budget_from: Which detour the budget reads: "driven" (default: :attr:`Scene.detour`, a constant
-            of each plan, so the budget closes only once the detour has been driven) or "plan" (that detour plus
-            what the plan itself commits to beyond the expected path to G*: its length plus the way back from its
-            end to ξ̃^{G*}'s, less ξ̃^{G*}'s length, over the straight route from the delivery's origin;
-            :func:`legibot_jax.legibility_objectives.plan_detour`). With "plan" the fade depends on the path, so
+        belief_budget_from: Which detour the budget reads: "plan" (default since 2026-12-24, twentieth session:
+            :attr:`Scene.detour` plus what the plan itself commits to beyond the expected path to G*: its length
+            plus the way back from its end to ξ̃^{G*}'s, less ξ̃^{G*}'s length, over the straight route from the
+            delivery's origin; :func:`legibot_jax.legibility_objectives.plan_detour`) or "driven"
+            (:attr:`Scene.detour` alone, a constant of each plan, so the budget closes only once the detour has
+            been driven; the default until then). With "plan" the fade depends on the path, so
             the optimiser trades legibility against the path it commits to; past the budget a plan pays the
             larger of its own C_Sim and ξ̃^{G*}'s, so a longer path is never cheaper.
         max_goals: Goal capacity G.
@@ -385,10 +387,10 @@ class PlannerConfig:
     sim_form: str = "belief"
     observers: str = "target"
     belief_scale: float = 4.0
-    belief_cap: float = 0.6
-    belief_cap_from: str = "absolute"
+    belief_cap: float = 0.5
+    belief_cap_from: str = "prior"
     belief_budget: float | None = BELIEF_BUDGET
-    belief_budget_from: str = "driven"
+    belief_budget_from: str = "plan"
     max_goals: int = 4
     max_observers: int = 4
     max_circles: int = 16

@@ -210,8 +210,9 @@ def test_observers_all_charges_motion_toward_a_watching_diners_own_table(form):
     assert list(np.asarray(diner_goals(_two_tables()[1]))[:2]) == [0, 1]
     # heading to G1 misleads G1's diner too: "all" costs more than "target" there ...
     assert vals["all", 1] > vals["target", 1] + 1e-3
-    # ... and heading to G* costs every diner no more than it cost O* alone, and stays the cheaper choice
-    assert vals["all", 0] - vals["target", 0] < 0.25 * (vals["all", 1] - vals["target", 1])
+    # ... and heading to G* adds far less for the other diners, and stays the cheaper choice (the belief form with
+    # its default cap of 0.75 for two tables: 2.54 against 9.46; 0.6, absolute: under a quarter)
+    assert vals["all", 0] - vals["target", 0] < 0.3 * (vals["all", 1] - vals["target", 1])
     assert vals["all", 0] < vals["all", 1]
 
 
@@ -428,7 +429,7 @@ def test_the_belief_budget_fades_the_form_as_the_delivery_spends_it():
     ctx = _ctx(scene, cfg)
     free = float(belief_sim(path, scene, w, ctx, cfg))
     assert free > 0.1
-    cfg_b = cfg.replace(belief_budget=0.18)
+    cfg_b = cfg.replace(belief_budget=0.18, belief_budget_from="driven")  # the fade of the detour driven
     at = lambda d: float(belief_sim(path, scene._replace(detour=jnp.float32(d)), w, ctx, cfg_b))  # noqa: E731
     assert at(0.0) == pytest.approx(free) and at(0.13) == pytest.approx(free)  # full weight up to ε − 0.05
     assert free > at(0.15) > at(0.17) > 0.0  # then a smooth fade
@@ -454,8 +455,9 @@ def test_a_budget_read_from_the_plan_prices_the_detour_the_plan_commits_to():
     soft = float(plan_detour(side, sc, ctx))
     assert want - 1e-3 <= soft <= want + 0.01 * math.log(2) / route + 1e-3
     # "driven" reads the scene's detour only; "plan" fades the form for a path that commits past the budget
-    driven = cfg.replace(belief_budget=0.18)
+    driven = cfg.replace(belief_budget=0.18, belief_budget_from="driven")
     planned = driven.replace(belief_budget_from="plan")
+    assert planned == cfg.replace(belief_budget=0.18)  # the default since the twentieth session
     wrong = _toward(scene, cfg, 1)  # toward the wrong table: 0.96 m, ending 4.1 m from the expected path's end
     for exact in (False, True):
         at_ref = float(belief_sim(ref, scene, w, ctx, driven, exact))
@@ -484,12 +486,13 @@ def test_a_cap_from_the_prior_is_the_same_share_of_the_way_to_certainty_for_any_
         for sc, p0 in ((scene, 1 / 2), (three, 1 / 3)):
             path, ctx = _toward(sc, cfg, 1), _ctx(sc, cfg)
             rel = cfg.replace(belief_cap_from="prior", belief_cap=0.5)
+            assert rel == cfg  # the default since the twentieth session
             cap = p0 + 0.5 * (1 - p0)  # 0.75 with two goals, 2/3 with three
+            absolute = lambda c: cfg.replace(belief_cap_from="absolute", belief_cap=c)  # noqa: E731
             for exact in (False, True):
                 got = float(belief_sim(path, sc, w, ctx, rel, exact))
-                assert got == pytest.approx(float(belief_sim(path, sc, w, ctx, cfg.replace(belief_cap=cap), exact)),
-                                            rel=1e-6)
-                assert got > float(belief_sim(path, sc, w, ctx, cfg.replace(belief_cap=0.5), exact)) > 0.0
+                assert got == pytest.approx(float(belief_sim(path, sc, w, ctx, absolute(cap), exact)), rel=1e-6)
+                assert got > float(belief_sim(path, sc, w, ctx, absolute(0.5), exact)) > 0.0
     with pytest.raises(InputError, match="planner.belief_cap_from"):
         lj.PlannerConfig(belief_cap_from="certainty")
 
@@ -548,15 +551,17 @@ def test_the_rollout_reads_the_detour_as_the_planner_node_does():
 
 @pytest.fixture(scope="module")
 def budget_runs():
-    """random-s1000-042 in the Python loop, the belief form without and with ε = 0.18, with ε = 0.25 read from the
-    plan (key "plan"), and its shortest route."""
+    """random-s1000-042 in the Python loop, the belief form with the absolute cap 0.6 (the default until the
+    twentieth session) without and with ε = 0.18 driven, with ε = 0.25 read from the plan (key "plan"), and its
+    shortest route."""
     from legibot_jax.sim import simulate
 
     scn = random_restaurant(1000, 42)
     runs = {}
-    for key, budget in ((None, {"belief_budget": None}), (0.18, {"belief_budget": 0.18}),
+    for key, budget in ((None, {"belief_budget": None}), (0.18, {"belief_budget": 0.18, "belief_budget_from": "driven"}),
                         ("plan", {"belief_budget": 0.25, "belief_budget_from": "plan"})):
-        planner = {**scn.planner, "sim_form": "belief", "grid_shape": (401, 401), **budget}
+        planner = {**scn.planner, "sim_form": "belief", "grid_shape": (401, 401), "belief_cap_from": "absolute",
+                   "belief_cap": 0.6, **budget}
         s = dataclasses.replace(scn, planner=planner)
         runs[key] = (s, simulate(s, "legible", deadline=float("inf")))
     route = GeodesicField(scn)(scn.robot.xy[None])[0, scn.target_index] - scn.robot.arrive_distance

@@ -64,8 +64,15 @@ ROWS_TOL = 0.05
 #: restaurant-s2-target1 with the belief form (the default since 2026-12-24): started ±1 µm away, the rollout ends
 #: at tick 621 / 648 and `simulate` at 648 / 610 instead of 661 and 624 (the two loops 661 against 624): its ticks
 #: get 10 %.
+#: With the cap from the prior and the budget read from the plan (the default since the twentieth session) two more
+#: runs are chaotic. restaurant-s1-target0: started ±1 µm away, `simulate` leaves its own run by 0.21 / 0.56 m on the
+#: path (0.81 / 0.73 m at the same time; 419 / 437 against 452 rows) and the rollout its own by 0.15 / 0.45 m (0.23 /
+#: 0.45 m); the two loops measured 0.43 m apart on the path, 1.13 m at the same time (426 against 452 rows). Its path
+#: gets 0.6 m and its same-time bound 1.2 m. head-turn: `simulate` 0.18 / 0.09 m from its own run on the path, the
+#: rollout 0.21 / 0.14 m; the loops 0.21 m apart (270 rows each). Its path gets 0.3 m.
 CHAOTIC = {"toy-two-goals": {"path": 1.0, "time": 2.0, "rows": 0.5, "L_soft": 0.03},
-           "restaurant-s1-target0": {"path": 0.35, "rows": 0.10}, "restaurant-s2-target1": {"rows": 0.10}}
+           "restaurant-s1-target0": {"path": 0.6, "time": 1.2, "rows": 0.10}, "restaurant-s2-target1": {"rows": 0.10},
+           "head-turn": {"path": 0.3}}
 NAMES = ALL if os.environ.get("LEGIBOT_ROLLOUT_SCENARIOS") == "all" else CI_SET
 
 
