@@ -258,7 +258,7 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
 
 
 def _budget_fade(budget: float, detour: jax.Array) -> jax.Array:
-    """s_b of :func:`belief_sim`: smoothstep((ε − δ) / ``BUDGET_FADE``), 1 up to δ = ε − 0.05 and 0 from ε on."""
+    """s_b of :func:`belief_sim`: smoothstep((ε − δ) / ``BUDGET_FADE``), 1 up to δ = ε − 0.05, 0 from ε on."""
     x = jnp.clip((budget - detour) / BUDGET_FADE, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
 

@@ -330,7 +330,8 @@ class PlannerConfig:
         belief_scale: κ of the "belief" form: the cost of a step that leaves the observer no belief in G*.
         belief_cap: c of the "belief" form, in (0, 1] (default 0.5): a step costs only the shortfall of P(G*)
             below the cap (1: no cap), which is c of the way from the uniform prior to certainty, or with
-            ``belief_cap_from = "absolute"`` c itself (0.6 was the default with "absolute" until 2026-12-24).
+            ``belief_cap_from = "absolute"`` c itself (0.6 with "absolute" was the default until the twentieth
+            session).
         belief_cap_from: Where ``belief_cap`` is measured from: "prior" (default since 2026-12-24, twentieth
             session: the cap is P_0 + c·(1 − P_0), with P_0 = 1/N the prior of a scene's N goals, so that c asks
             the same share of the observer's possible gain whatever the number of tables; 0.75 with two goals and

@@ -444,14 +444,15 @@ def test_a_budget_read_from_the_plan_prices_the_detour_the_plan_commits_to():
     g = np.asarray(scene.goals[scene.target])
     route = np.linalg.norm(np.asarray(scene.origin_xy) - g) - float(scene.arrive_distance)
     for d in (0.0, 0.1):  # the expected path commits nothing beyond itself: the detour already driven
-        assert float(plan_detour(ref, scene._replace(detour=jnp.float32(d)), ctx, exact=True)) == pytest.approx(d, abs=1e-3)
+        got = float(plan_detour(ref, scene._replace(detour=jnp.float32(d)), ctx, exact=True))
+        assert got == pytest.approx(d, abs=1e-3)  # safe_norm's ε
     # a path 0.3 m to the side of the expected one from its first waypoint on, by hand
     side = ref.at[1:, 1].add(0.3)
     r, sd = np.asarray(ref), np.asarray(side)
     length = lambda p: np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))  # noqa: E731
     want = 0.05 + (length(sd) + 0.3 - length(r)) / route  # and 0.3 m back to the expected path's end
     sc = scene._replace(detour=jnp.float32(0.05))
-    assert want > 0.1 and float(plan_detour(side, sc, ctx, exact=True)) == pytest.approx(want, abs=1e-3)  # safe_norm's ε
+    assert want > 0.1 and float(plan_detour(side, sc, ctx, exact=True)) == pytest.approx(want, abs=1e-3)
     soft = float(plan_detour(side, sc, ctx))
     assert want - 1e-3 <= soft <= want + 0.01 * math.log(2) / route + 1e-3
     # "driven" reads the scene's detour only; "plan" fades the form for a path that commits past the budget
@@ -461,10 +462,10 @@ def test_a_budget_read_from_the_plan_prices_the_detour_the_plan_commits_to():
     wrong = _toward(scene, cfg, 1)  # toward the wrong table: 0.96 m, ending 4.1 m from the expected path's end
     for exact in (False, True):
         at_ref = float(belief_sim(ref, scene, w, ctx, driven, exact))
-        assert float(belief_sim(wrong, scene, w, ctx, driven, exact)) > at_ref + 0.1
+        own = float(belief_sim(wrong, scene, w, ctx, driven, exact))
+        assert own > at_ref + 0.1
         # past its budget a plan pays the larger of its own cost and the expected path's: a longer path is never
         # cheaper (here its own, since it reads worse)
-        own = float(belief_sim(wrong, scene, w, ctx, driven, exact))
         assert float(belief_sim(wrong, scene, w, ctx, planned, exact)) == pytest.approx(max(own, at_ref), rel=1e-5)
         assert float(belief_sim(ref, scene, w, ctx, planned, exact)) == pytest.approx(at_ref, rel=1e-5)
     # inside the fade the form depends on the path: finite, correct gradients
@@ -558,7 +559,8 @@ def budget_runs():
 
     scn = random_restaurant(1000, 42)
     runs = {}
-    for key, budget in ((None, {"belief_budget": None}), (0.18, {"belief_budget": 0.18, "belief_budget_from": "driven"}),
+    for key, budget in ((None, {"belief_budget": None}),
+                        (0.18, {"belief_budget": 0.18, "belief_budget_from": "driven"}),
                         ("plan", {"belief_budget": 0.25, "belief_budget_from": "plan"})):
         planner = {**scn.planner, "sim_form": "belief", "grid_shape": (401, 401), "belief_cap_from": "absolute",
                    "belief_cap": 0.6, **budget}
@@ -589,7 +591,8 @@ def test_a_budget_read_from_the_plan_closes_before_the_detour_is_driven(budget_r
     assert s_plan.config.belief_budget_from == "plan" and s_driven.config.belief_budget_from == "driven"
     assert planned.reached and planned.collisions == 0
     assert planned.path_length < 0.85 * driven.path_length and planned.path_length < 1.15 * route
-    soft = {k: legibility_score(s, r.trajectory, mode="soft") for k, (s, r) in (("driven", runs[0.18]), ("plan", runs["plan"]))}
+    soft = {k: legibility_score(s, r.trajectory, mode="soft") for k, (s, r) in (("driven", runs[0.18]),
+                                                                                  ("plan", runs["plan"]))}
     assert soft["plan"] > soft["driven"] + 0.01, soft
 
 
