@@ -30,6 +30,12 @@ def _abs(x, exact):
     return jnp.abs(x) if exact else smooth_abs(x)
 
 
+def smoothstep(x: jax.Array) -> jax.Array:
+    r""":math:`3u^2 - 2u^3` of :math:`u = \mathrm{clip}(x, 0, 1)`: 0 up to x = 0, 1 from x = 1, C¹ in between."""
+    u = jnp.clip(x, 0.0, 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
 def clearances(points: jax.Array, scene: Scene, dt: float) -> tuple[jax.Array, jax.Array]:
     """Clearance of the robot's disc to every obstacle, at waypoint times.
 
@@ -221,8 +227,7 @@ def walker_gate(scene: Scene, reference: jax.Array, config: PlannerConfig) -> ja
     speed = safe_norm(scene.circle_vel)
     moving = scene.circle_mask & (speed > 0.05)
     near = jnp.min(jnp.where(moving[None], dc, 100.0))
-    x = jnp.clip(near / WALKER_RANGE, 0.0, 1.0)
-    return jax.lax.stop_gradient(x * x * (3.0 - 2.0 * x))
+    return jax.lax.stop_gradient(smoothstep(near / WALKER_RANGE))
 
 
 def diner_goals(scene) -> jax.Array:

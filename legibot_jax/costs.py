@@ -102,6 +102,7 @@ def obstacle_cost(path, scene, weights, ctx, config, exact=False):
     table looks a few centimetres larger than it is. Contact (c < 0) is penalised everywhere.
     """
     x = jnp.clip((safe_norm(path[1:] - ctx.goal) - scene.arrive_distance) / GOAL_TAPER, 0.0, 1.0)
+    # cp.smoothstep's value, multiplied in this order: the closed loop amplifies a change of rounding
     c0 = weights.clearance * x * x * (3.0 - 2.0 * x)  # (T,)
     r = scene.robot_radius
 

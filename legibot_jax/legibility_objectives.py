@@ -245,10 +245,11 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
     Returns:
         ``()``.
     """
-    walker = cp.walker_gate(scene, ctx.expected[scene.target], config)
+    expected = ctx.expected[scene.target]  # ξ̃^{G*}
+    walker = cp.walker_gate(scene, expected, config)
     if config.budget is not None and config.belief_budget_from == "plan":
         s_b = _budget_fade(config.budget, plan_detour(path, scene, ctx, exact))
-        ref = _belief_shortfall(ctx.expected[scene.target], scene, config, exact, beta)
+        ref = _belief_shortfall(expected, scene, config, exact, beta)
         own = _belief_shortfall(path, scene, config, exact, beta)
         return config.belief_scale * walker * (own + (1.0 - s_b) * jnp.maximum(ref - own, 0.0))
     scale = config.belief_scale
@@ -259,8 +260,7 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
 
 def _budget_fade(budget: float, detour: jax.Array) -> jax.Array:
     """s_b of :func:`belief_sim`: smoothstep((ε − δ) / ``BUDGET_FADE``), 1 up to δ = ε − 0.05, 0 from ε on."""
-    x = jnp.clip((budget - detour) / BUDGET_FADE, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
+    return cp.smoothstep((budget - detour) / BUDGET_FADE)
 
 
 def _belief_shortfall(path: jax.Array, scene, config, exact: bool, beta: float) -> jax.Array:
