@@ -18,7 +18,7 @@ import math
 from legibot_jax.errors import InputError
 from legibot_jax.registry import check_weight, spec, weight_names
 from legibot_jax.scenario import load_scenario
-from legibot_jax.types import OBSERVER_SETS, SIM_FORMS
+from legibot_jax.types import OBSERVER_SETS, ROUTES, SIM_FORMS
 
 
 def _int_at_least(s: str, low: int, what: str) -> int:
@@ -105,25 +105,28 @@ def load_with_overrides(args) -> "object":
 
 
 #: ``PlannerConfig`` fields that choose the legibility objective, and their CLI flags.
-OBJECTIVE_FLAGS = {"sim_form": "--sim-form", "observers": "--observers"}
+OBJECTIVE_FLAGS = {"sim_form": "--sim-form", "observers": "--observers", "route": "--route"}
 
 
 def add_objective_args(p: argparse.ArgumentParser) -> None:
-    """``--sim-form`` and ``--observers`` (the scenario's ``[planner]`` values otherwise)."""
+    """``--sim-form``, ``--observers`` and ``--route`` (the scenario's ``[planner]`` values otherwise)."""
     p.add_argument("--sim-form", metavar="FORM", help=f"C_Sim form: {', '.join(SIM_FORMS)} "
                    "(default: the scenario's planner.sim_form, else belief)")
     p.add_argument("--observers", metavar="WHO", help=f"who must read the intent: {', '.join(OBSERVER_SETS)} "
                    "(default: the scenario's planner.observers, else target)")
+    p.add_argument("--route", metavar="ROUTE", help=f"the delivery's route: {', '.join(ROUTES)} (legible: searched "
+                   "once per delivery and tracked, weight lambda_route; default: the scenario's planner.route, "
+                   "else none)")
 
 
 def objective_overrides(args) -> dict:
-    """The ``PlannerConfig`` overrides given by ``--sim-form`` / ``--observers`` (unchecked here:
+    """The ``PlannerConfig`` overrides given by ``--sim-form`` / ``--observers`` / ``--route`` (unchecked here:
     :class:`~legibot_jax.types.PlannerConfig` checks them, see :func:`with_objective_args`)."""
     return {key: getattr(args, key) for key in OBJECTIVE_FLAGS if getattr(args, key, None) is not None}
 
 
 def with_objective_args(scn, args):
-    """``scn`` with the ``--sim-form`` / ``--observers`` overrides in its ``[planner]`` table, validated.
+    """``scn`` with the ``--sim-form`` / ``--observers`` / ``--route`` overrides in its ``[planner]`` table, validated.
 
     Raises:
         InputError: naming the flag (and the ``planner.`` field) of a bad value or combination.

@@ -30,7 +30,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from legibot_jax.geometry import dot2, safe_norm, signed_angle
+from legibot_jax.geometry import dot2, polyline_lane, safe_norm, signed_angle
 from legibot_jax import legibility_objectives as lo
 from legibot_jax import registry
 from legibot_jax.cost_primitives import (  # noqa: F401  (re-exported: the terms' shared pieces)
@@ -332,6 +332,34 @@ def fov_cost(path, scene, weights, ctx, config, exact=False):
     return jnp.where(has_obs, jnp.sum(gate * jnp.tanh(dev / (0.5 * obs[3]))), 0.0)
 
 
+def route_cost(path, scene, weights, ctx, config, exact=False):
+    r"""C_route: track the delivery's legible route (``planner.route = "legible"``; beyond the paper).
+
+    .. math:: C_{route} = \sum_{t=1}^{T} \Delta t\ g_t\,\lVert \xi_t - r_t\rVert^2, \qquad
+              r_t = \rho(s_0 + t\,v_{pref}\,\Delta t)
+
+    with ρ the route ``scene.route`` by arc length, s₀ the arc length of its point nearest the robot
+    (:func:`legibot_jax.geometry.polyline_lane`) and :math:`g_t` the travel gate (0 once arrived). The route is
+    the path that the FOV-gated observer reads best within +15 % of the geodesic route, searched once per
+    delivery over the whole way to G* (:func:`legibot_jax.route.legible_route`): what pays off beyond the
+    horizon, which C_Sim over the horizon does not see. 0 when ``scene.route_on`` is False, and no part of the
+    program when ``config.route`` is "none".
+
+    Args:
+        path: ``(w+1, 2)`` waypoints ξ, m (ξ_0 is the robot).
+        scene: The Scene (``route``, ``route_on``, ``robot_xy``).
+
+    Returns:
+        ``()`` m²·s.
+    """
+    if config.route == "none":
+        return jnp.zeros((), path.dtype)
+    lane = polyline_lane(scene.route, scene.robot_xy, weights.preferred_speed, config.dt, path.shape[0])
+    d = path[1:] - lane[1:]
+    gate = travel_gate(path[1:], scene, exact)
+    return jnp.where(scene.route_on, config.dt * jnp.sum(gate * jnp.sum(d * d, axis=-1)), 0.0)
+
+
 # ---- the table ---------------------------------------------------------------------------------
 
 Term = registry.Term
@@ -358,6 +386,9 @@ register_term("sim", sim_cost, task=False, default=40.0, high=1000.0, slider=(0.
               doc="λ_sim, weight of C_Sim (Eq. 8)")
 register_term("fov", fov_cost, task=False, default=1.0, high=100.0, slider=(0.0, 5.0, 0.05),
               doc="λ_fov, weight of C_FOV (Eq. 8)")
+register_term("route", route_cost, task=False, default=2.0, high=100.0, unit="1/(m²·s)", slider=(0.0, 10.0, 0.1),
+              doc="λ_route, weight of C_route, tracking the delivery's legible route (`planner.route = "
+                  "\"legible\"`; beyond the paper; no effect with the default `route = \"none\"`)")
 # tunables the terms read (not a term's weight)
 register_weight("preferred_speed", 0.45, low=0.0, high=0.55, unit="m/s",  # 0.55 m/s: Pepper's hard speed bound
                 doc="cruise speed")

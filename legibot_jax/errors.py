@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
+import numpy as np
+
 
 class InputError(ValueError):
     """Bad user input: a scenario file, a CLI argument, a CSV row, a message.
@@ -43,3 +48,13 @@ def _plain(got: object) -> object:
 
 class CapacityError(InputError):
     """More goals, observers or obstacles than the planner's static capacity."""
+
+
+def positive(value: Any, field: str, *, allow_zero: bool = False) -> float:
+    """A finite float > 0 (≥ 0 with ``allow_zero``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise InputError(field, "a number", value)
+    v = float(value)
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise InputError(field, "a finite number ≥ 0" if allow_zero else "a finite number > 0", v)
+    return v

@@ -206,6 +206,41 @@ def grid_distance(p, sdf, origin, resolution, *, xp=jnp):
     return top * (1 - fv) + bot * fv
 
 
+def polyline_lane(route, xy, speed, dt: float, n: int, xp=jnp):
+    r"""A polyline's points ahead of a position, at speed v: :math:`r_k = \rho(s_0 + k\,v\,\Delta t)`, k = 0..n−1.
+
+    ρ(s) is the point at arc length s along the polyline (its end beyond it), s₀ the arc length of the
+    polyline's point nearest ``xy``, and r₀ is ``xy`` itself. Zero-length segments (a polyline padded by
+    repeating its end) are allowed. Piecewise smooth in ``speed`` (it is not differentiated in ``xy``, data
+    to the planner); no division by a zero length.
+
+    Args:
+        route: ``(K, 2)`` polyline vertices, K ≥ 2, m.
+        xy: ``(2,)`` the robot's position, m.
+        speed: v, m/s (the preferred speed; may be traced).
+        dt: Δt between points, s.
+        n: Number of points (w + 1).
+        xp: ``jax.numpy`` (default; C_route, :func:`legibot_jax.costs.route_cost`, calls it inside jit) or ``numpy``.
+
+    Returns:
+        ``(n, 2)`` points, m.
+    """
+    poly = xp.asarray(route).reshape(-1, 2)
+    q = xp.asarray(xy).reshape(2).astype(poly.dtype)
+    a, ab = poly[:-1], poly[1:] - poly[:-1]
+    sq = xp.sum(ab * ab, axis=-1)
+    length = xp.sqrt(xp.maximum(sq, 1e-18))
+    u = xp.clip(xp.sum((q - a) * ab, axis=-1) / xp.maximum(sq, 1e-12), 0.0, 1.0)
+    gap = q - (a + u[:, None] * ab)
+    i = xp.argmin(xp.sum(gap * gap, axis=-1))
+    cum = xp.concatenate([xp.zeros(1, poly.dtype), xp.cumsum(length)])
+    s = xp.clip(cum[i] + u[i] * length[i] + speed * dt * xp.arange(n, dtype=poly.dtype), 0.0, cum[-1])
+    j = xp.clip(xp.searchsorted(cum, s, side="right") - 1, 0, ab.shape[0] - 1)
+    f = (s - cum[j]) / xp.maximum(length[j], 1e-9)
+    lane = a[j] + f[:, None] * ab[j]
+    return xp.concatenate([q[None], lane[1:]], axis=0)
+
+
 def smooth_relu(x: jax.Array, eps: float = 0.02) -> jax.Array:
     """Smooth hinge :math:`\\tfrac12 (x + \\sqrt{x^2 + \\epsilon^2})` ≈ max(x, 0); ε in the input's unit."""
     return 0.5 * (x + jnp.sqrt(x * x + eps * eps))

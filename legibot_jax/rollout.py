@@ -32,7 +32,10 @@ ground-truth perception and no wall-clock deadline:
 * with ``planner.belief_budget`` each replan's scene carries the delivery's detour so far
   (:attr:`~legibot_jax.types.Scene.detour`) as the planner node computes it: the distance driven, sampled at
   every replan, and G*'s geodesic cost-to-go read from the scenario's
-  :class:`~legibot_jax.geodesic.GeodesicField` (:func:`~legibot_jax.geodesic.delivery_detour`).
+  :class:`~legibot_jax.geodesic.GeodesicField` (:func:`~legibot_jax.geodesic.delivery_detour`);
+* with ``planner.route = "legible"`` the scene carries the delivery's legible route, searched once on the host
+  from the robot's start (:func:`~legibot_jax.route.legible_route`, as the planner node does at the delivery's
+  start), and each replan's C_route reads its lane from the robot's position then.
 
 The loop over replan periods is a ``lax.while_loop`` bounded by ``steps`` control ticks that stops as soon as
 every rollout of a batch has ended (a ``lax.scan`` would keep planning for frozen runs); each period plans
@@ -74,6 +77,7 @@ from legibot_jax.control.controller import TrajectoryController, clamp_twist, fo
 from legibot_jax.control.limits import RobotLimits
 from legibot_jax.control.safety import (PERSON_RADIUS, SAFETY_MARGIN, SAFETY_SCALES, Obstacles, disc_clearance,
                                     safe_command)
+from legibot_jax.route import legible_route
 from legibot_jax.scenario import Scenario, make_scene
 from legibot_jax.stack.nodes import SEATED_DISTANCE, seated, watching_observers
 from legibot_jax.types import PlannerConfig, Scene, Status, Weights
@@ -421,7 +425,8 @@ def rollout_scene(scenario: Scenario, config: RolloutConfig, *, max_time: float 
                        circle_vel=np.zeros((len(circles), 2)), segments=scenario.segments, grid=scenario.grid,
                        robot_xy=scenario.robot.xy, robot_yaw=scenario.robot.yaw, robot_vel=np.zeros(2),
                        robot_radius=scenario.robot.radius, arrive_distance=scenario.robot.arrive_distance,
-                       origin_xy=scenario.robot.xy, **kw)
+                       origin_xy=scenario.robot.xy,
+                       route=legible_route(scenario) if cfg.route == "legible" else None, **kw)
     scene = scene._replace(circle_mask=scene.circle_mask.at[n_fixed:].set(False))
     n_static_cap = max(config.planner.max_circles, len(static))
     tables = np.zeros((n_static_cap, 3))

@@ -20,7 +20,9 @@ import jax.numpy as jnp
 
 from legibot_jax.errors import CapacityError, InputError
 from legibot_jax.maps import distance_grid, load_map_yaml
-from legibot_jax.types import DEFAULT_WEIGHTS, PlannerConfig, Scene, Weights, check_kinematics, make_weights
+from legibot_jax.route import legible_route, pad_route
+from legibot_jax.types import (DEFAULT_WEIGHTS, ROUTE_VERTICES, PlannerConfig, Scene, Weights, check_kinematics,
+                               make_weights)
 
 _TOP_KEYS = {"name", "description", "robot", "goals", "observers", "obstacles", "planner", "people"}
 _ROBOT_KEYS = {"xy", "yaw_deg", "radius", "max_speed", "max_accel", "arrive_distance", "kinematics"}
@@ -236,6 +238,9 @@ class Scenario:
             robot_xy, robot_yaw, robot_vel: Robot state; defaults to the scenario's start at rest.
             origin_xy: Where the delivery began; defaults to the scenario's start.
 
+        With ``config.route = "legible"`` the scene carries the delivery's legible route, searched from
+        ``origin_xy`` (:func:`legibot_jax.route.legible_route`).
+
         Static obstacles (``circles``, ``segments``, the map) are baked into the scene's distance grid
         (:func:`bake_static_grid`, cached); the circle capacity holds the moving people.
 
@@ -250,6 +255,7 @@ class Scenario:
         grid = None
         if self.grid is not None:
             grid = self.grid
+        origin = self.robot.xy if origin_xy is None else origin_xy
         return make_scene(
             cfg,
             goals=np.array([g.xy for g in self.goals]),
@@ -266,7 +272,8 @@ class Scenario:
             robot_vel=np.zeros(2) if robot_vel is None else robot_vel,
             robot_radius=self.robot.radius,
             arrive_distance=self.robot.arrive_distance,
-            origin_xy=self.robot.xy if origin_xy is None else origin_xy,
+            origin_xy=origin,
+            route=legible_route(self, start=origin) if cfg.route == "legible" else None,
         )
 
     @property
@@ -432,7 +439,7 @@ def bake_static_grid(shape: tuple[int, int], resolution: float, circles, segment
 def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw: float = 0.0,
                robot_vel=(0.0, 0.0), observers=None, target_observer: int = -1, circles=None,
                circle_vel=None, static_circles=None, segments=None, grid=None, robot_radius: float = 0.3,
-               arrive_distance: float = 1.0, origin_xy=None, detour: float = 0.0) -> Scene:
+               arrive_distance: float = 1.0, origin_xy=None, detour: float = 0.0, route=None) -> Scene:
     """Build a padded :class:`Scene` from plain arrays, checking capacities and values.
 
     Static obstacles (``static_circles``, ``segments`` and the map ``grid``) are baked into one
@@ -458,6 +465,9 @@ def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw
         arrive_distance: m.
         origin_xy: ``(2,)`` where the current delivery began; None is ``robot_xy``.
         detour: The delivery's detour so far, a fraction of its shortest route (:attr:`Scene.detour`).
+        route: ``(K, 2)`` the delivery's legible route, 2 ≤ K ≤ ``ROUTE_VERTICES`` vertices
+            (:func:`legibot_jax.route.legible_route`; padded by repeating its end), which C_route tracks, or None
+            (no route: C_route is 0).
 
     Raises:
         InputError / CapacityError naming the field; ``planner.grid_resolution`` for a grid too coarse
@@ -502,6 +512,7 @@ def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw
             raise InputError(name, "finite numbers", np.asarray(val).tolist())
     if robot_radius < 0:
         raise InputError("robot.radius", "a radius ≥ 0", robot_radius)
+    lane = np.zeros((ROUTE_VERTICES, 2), np.float32) if route is None else pad_route(route)
     if grid is not None:
         sdf, origin, res = grid
         sdf = np.asarray(sdf, np.float32)
@@ -532,7 +543,7 @@ def make_scene(config: PlannerConfig, *, goals, target: int, robot_xy, robot_yaw
     small = (g, gm, np.int32(target), o, om, np.int32(target_observer), c, cv, cm,
              np.array(origin, np.float32).reshape(2), np.float32(res), np.bool_(enabled), rxy.copy(),
              np.float32(robot_yaw), rv.copy(), np.float32(robot_radius), np.float32(arrive_distance), oxy.copy(),
-             np.float32(detour))
+             np.float32(detour), lane, np.bool_(route is not None))
     d = _to_device(small)
     return Scene(*d[:9], _device_grid(sdf), *d[9:])
 

@@ -8,6 +8,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from legibot_jax import registry
 from legibot_jax.errors import InputError
@@ -60,6 +61,9 @@ class Scene(NamedTuple):
             (distance driven since ``origin_xy`` + geodesic distance still to go to G*) / geodesic distance
             from ``origin_xy`` − 1 (the planner node and the JAX rollout track it; 0 where nobody does). The
             belief form's budget (``PlannerConfig.belief_budget``) reads it.
+        route: ``(ROUTE_VERTICES, 2)`` the delivery's legible route, m (:func:`legibot_jax.route.legible_route`;
+            ``PlannerConfig.route = "legible"``): the polyline C_route tracks at the preferred speed.
+        route_on: ``()`` bool, whether ``route`` holds a route (False: C_route is 0).
     """
 
     goals: jax.Array
@@ -82,6 +86,8 @@ class Scene(NamedTuple):
     arrive_distance: jax.Array
     origin_xy: jax.Array
     detour: jax.Array
+    route: jax.Array
+    route_on: jax.Array
 
 
 class _FieldsDescriptor:
@@ -227,6 +233,14 @@ BELIEF_BUDGET_FROM = ("driven", "plan")
 #: The base models, one set for the planner (:attr:`PlannerConfig.kinematics`), a scenario's
 #: ``robot.kinematics`` and the command limits (:class:`~legibot_jax.control.limits.RobotLimits`).
 KINEMATICS = ("holonomic", "unicycle")
+#: Values of ``PlannerConfig.route``: whether the planner node searches a legible route per delivery and tracks it.
+ROUTES = ("none", "legible")
+#: Vertices of a delivery's route in a :class:`Scene` (:func:`legibot_jax.route.legible_route`: S → w₁ → w₂ → E).
+ROUTE_VERTICES = 4
+#: Ends of Eq. 11's three partials as fractions of the run's duration (the evaluator and the route search).
+PARTIAL_ENDS = (0.25, 0.50, 0.75)
+#: Eq. 11 weights 1/k.
+EQ11_WEIGHTS = np.array([1.0, 1.0 / 2.0, 1.0 / 3.0])
 
 
 def check_choice(value, allowed, field: str):
@@ -351,6 +365,11 @@ class PlannerConfig:
             been driven; the default until then). With "plan" the fade depends on the path, so
             the optimiser trades legibility against the path it commits to; past the budget a plan pays the
             larger of its own C_Sim and ξ̃^{G*}'s, so a longer path is never cheaper.
+        route: "none" (default) or "legible" (beyond the paper): at the start of each delivery the planner node
+            (:class:`legibot_jax.stack.nodes.PlannerNode`) and the JAX rollout search, once, the polyline that the
+            FOV-gated observer reads best within +15 % of the geodesic route (:func:`legibot_jax.route.legible_route`),
+            and every plan tracks it with C_route (:func:`legibot_jax.costs.route_cost`, weight ``lambda_route``),
+            so what pays off beyond the horizon enters the objective.
         max_goals: Goal capacity G.
         max_observers: Observer capacity O.
         max_circles: Circle capacity C: moving people (static circles go to the grid).
@@ -392,6 +411,7 @@ class PlannerConfig:
     belief_cap_from: str = "prior"
     belief_budget: float | None = BELIEF_BUDGET
     belief_budget_from: str = "plan"
+    route: str = "none"
     max_goals: int = 4
     max_observers: int = 4
     max_circles: int = 16
@@ -451,6 +471,7 @@ class PlannerConfig:
             raise InputError("planner.belief_cap", "a number in (0, 1]", self.belief_cap)
         check_choice(self.belief_cap_from, BELIEF_CAP_FROM, "planner.belief_cap_from")
         check_choice(self.belief_budget_from, BELIEF_BUDGET_FROM, "planner.belief_budget_from")
+        check_choice(self.route, ROUTES, "planner.route")
         b = self.belief_budget
         if b is False:  # TOML has no null: `belief_budget = false` is no budget
             b = None

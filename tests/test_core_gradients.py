@@ -13,7 +13,9 @@ from jax.test_util import check_grads
 import legibot_jax as lj
 from legibot_jax import costs, optimize
 
-CFG = lj.PlannerConfig(horizon=6, max_goals=3, max_observers=2, max_circles=3, max_segments=2, grid_shape=(240, 240))
+#: route = "legible": C_route is in the program and every case's scene carries a route (see ``make``).
+CFG = lj.PlannerConfig(horizon=6, max_goals=3, max_observers=2, max_circles=3, max_segments=2, grid_shape=(240, 240),
+                       route="legible")
 
 
 def _f64(tree):
@@ -48,7 +50,8 @@ def make(goals, robot, observers, circles, segments, target_observer):
     static = np.array([[2.5, 1.2, 0.3]]) if len(segments) else np.zeros((0, 3))  # baked with the walls
     return lj.make_scene(CFG, goals=goals, target=0, robot_xy=robot, robot_vel=(0.1, 0.0), observers=observers,
                          target_observer=target_observer, circles=circles,
-                         circle_vel=np.zeros((len(circles), 2)), static_circles=static, segments=segments)
+                         circle_vel=np.zeros((len(circles), 2)), static_circles=static, segments=segments,
+                         route=[robot, robot + [0.6, 0.4], goals[0]])  # C_route's lane bends at the second vertex
 
 
 def _path(scene, kind):

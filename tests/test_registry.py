@@ -29,8 +29,8 @@ from legibot_jax.errors import InputError
 TESTS = Path(__file__).resolve().parent
 ROOT = TESTS.parent
 
-BUILTIN = ("lambda_sim", "lambda_fov", "goal", "obstacle", "approach", "accel", "jerk", "speed", "limits",
-           "preferred_speed", "clearance", "sim_early", "sim_confident")
+BUILTIN = ("lambda_sim", "lambda_fov", "lambda_route", "goal", "obstacle", "approach", "accel", "jerk", "speed",
+           "limits", "preferred_speed", "clearance", "sim_early", "sim_confident")
 
 
 def _run(code: str, *args: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -45,11 +45,13 @@ def _run(code: str, *args: str, timeout: float = 600) -> subprocess.CompletedPro
 def test_builtin_weights_keep_their_order_defaults_and_ranges():
     assert registry.weight_names() == BUILTIN
     assert lj.Weights._fields == BUILTIN
-    assert registry.legibility_weight_names() == ("lambda_sim", "lambda_fov")
+    assert registry.legibility_weight_names() == ("lambda_sim", "lambda_fov", "lambda_route")
     assert lj.DEFAULT_WEIGHTS["lambda_sim"] == 40.0 and lj.DEFAULT_WEIGHTS["clearance"] == 0.15
     assert lj.types.WEIGHT_RANGES["preferred_speed"] == (0.0, 0.55)
-    assert list(costs.TERMS) == ["goal", "obstacle", "approach", "accel", "jerk", "speed", "limits", "sim", "fov"]
-    assert {n: t.weight for n, t in costs.TERMS.items() if not t.task} == {"sim": "lambda_sim", "fov": "lambda_fov"}
+    assert list(costs.TERMS) == ["goal", "obstacle", "approach", "accel", "jerk", "speed", "limits", "sim", "fov",
+                                 "route"]
+    assert {n: t.weight for n, t in costs.TERMS.items() if not t.task} == {"sim": "lambda_sim", "fov": "lambda_fov",
+                                                                           "route": "lambda_route"}
     assert all(t.task == (registry.WEIGHTS[t.weight].role == "task") for t in costs.TERMS.values())
 
 
@@ -64,7 +66,7 @@ def test_readme_parameter_table_lists_every_registered_weight():
 def test_weights_behave_like_the_namedtuple_they_replace():
     w = lj.make_weights(lambda_sim=2.0)
     assert float(w.lambda_sim) == 2.0 and w._fields == BUILTIN and len(w) == len(BUILTIN)
-    assert list(w._asdict()) == list(BUILTIN) and float(list(w)[1]) == 1.0 and float(w[2]) == 1.0
+    assert list(w._asdict()) == list(BUILTIN) and float(list(w)[1]) == 1.0 and float(w[3]) == 1.0
     w2 = w._replace(lambda_fov=jnp.float32(3.0))
     assert float(w2.lambda_fov) == 3.0 and float(w.lambda_fov) == 1.0
     with pytest.raises(ValueError):
@@ -188,7 +190,8 @@ toml, out = sys.argv[1], sys.argv[2]
 w = lj.make_weights()
 assert "lambda_toy" in lj.Weights._fields and float(w.lambda_toy) == 0.5, "Weights"
 assert lj.DEFAULT_WEIGHTS["lambda_toy"] == 0.5 and lj.types.WEIGHT_RANGES["lambda_toy"] == (0.0, 10.0), "defaults"
-assert registry.legibility_weight_names() == ("lambda_sim", "lambda_fov", "lambda_toy"), "legibility weights"
+assert registry.legibility_weight_names() == ("lambda_sim", "lambda_fov", "lambda_route", "lambda_toy"), \
+    "legibility weights"
 b = registry.baseline(w._replace(lambda_toy=jnp.float32(3.0)))
 assert float(b.lambda_toy) == 0.0 and float(b.lambda_sim) == 0.0 and float(b.goal) == 1.0, "baseline"
 assert float(lj.baseline_weights(w._replace(lambda_toy=jnp.float32(3.0))).lambda_toy) == 0.0, "optimize.baseline_weights"

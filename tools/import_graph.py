@@ -41,7 +41,8 @@ from pathlib import Path
 LAYERS = (
     ("core", ("errors", "registry", "types", "geometry", "cost_primitives", "costs", "legibility_objectives",
               "optimize", "planner", "aot", "batching", "maps", "outputs", "tables")),
-    ("scenario", ("", "scenario", "scenario_random", "obstacles", "geodesic", "plotting", "plan_once", "fuzz")),
+    ("scenario", ("", "scenario", "scenario_random", "obstacles", "geodesic", "route", "plotting", "plan_once",
+                  "fuzz")),
     ("stack", ("stack", "control")),
     ("sim/robot/ros2/perception", ("sim", "robot", "ros2", "perception", "rollout")),
     ("evaluation", ("evaluation", "sweep")),

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from legibot_jax.errors import InputError
+from legibot_jax.errors import InputError, positive  # noqa: F401  (re-exported: the evaluation's checks)
 
 
 def as_trajectory(trajectory: Any, field: str = "trajectory", *, min_samples: int = 1) -> np.ndarray:
@@ -45,16 +45,6 @@ def as_trajectory(trajectory: Any, field: str = "trajectory", *, min_samples: in
     if len(a) < min_samples:
         raise InputError(field, f"at least {min_samples} samples", len(a))
     return a
-
-
-def positive(value: Any, field: str, *, allow_zero: bool = False) -> float:
-    """A finite float > 0 (≥ 0 with ``allow_zero``)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise InputError(field, "a number", value)
-    v = float(value)
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        raise InputError(field, "a finite number ≥ 0" if allow_zero else "a finite number > 0", v)
-    return v
 
 
 def probability(value: Any, field: str, *, lo_open: bool = True, hi_open: bool = True) -> float:

@@ -28,9 +28,8 @@ import numpy as np
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation._inputs import positive, prior_vector
 from legibot_jax.evaluation.legibility import EQ11_WEIGHTS, PARTIAL_ENDS, legibility_score
-from legibot_jax.evaluation.observer import check_model, cost_to_go, observer_headings
-from legibot_jax.geometry import wrap_angle
-from legibot_jax.obstacles import clearance
+from legibot_jax.evaluation.observer import check_model, cost_to_go
+from legibot_jax.route import along, candidate_paths, gated_partial_beliefs, last_seen
 
 
 def belief_ceiling(scenario, beta: float = 1.0, prior=None) -> float:
@@ -55,66 +54,6 @@ def belief_ceiling(scenario, beta: float = 1.0, prior=None) -> float:
     gap = np.linalg.norm(goals - goals[k], axis=1) - d_start + d_start[k]  # Λ_G at Q = G*, m
     w = p0 * np.exp(-beta * gap)
     return float(p0[k] / w.sum())
-
-
-def _along(pts: np.ndarray, cum: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Points at arc lengths ``s (M, F)`` along polylines ``pts (M, V, 2)`` with cumulative lengths ``cum (M, V)``."""
-    seg = np.diff(cum, axis=1)
-    i = np.clip((cum[:, None, 1:] < s[..., None]).sum(-1), 0, pts.shape[1] - 2)  # (M, F)
-    c0 = np.take_along_axis(cum, i, 1)
-    f = (s - c0) / np.maximum(np.take_along_axis(seg, i, 1), 1e-9)
-    p0 = np.take_along_axis(pts, i[..., None], 1)
-    p1 = np.take_along_axis(pts, i[..., None] + 1, 1)
-    return p0 + f[..., None] * (p1 - p0)
-
-
-def _candidate_paths(scenario, reference_length, path_budget, samples, seed, proposal: str = "box"):
-    """Seeded three-segment candidates S → w₁ → w₂ → E that meet the constraints of :func:`legibility_ceiling`.
-
-    ``proposal="box"``: w₁, w₂ uniform in boxes of half the start–target distance d around S and G*.
-    ``"corridor"``: half the candidates so, the other half along the line S → G*, w₁ at a fraction
-    U(0, 0.6) and w₂ at U(0.4, 1.0) of it, each offset sideways by U(−0.4, 0.4)·d (more of them fit
-    a tight budget).
-
-    Returns:
-        ``pts (M, 4, 2)``, ``cum (M, 4)`` cumulative lengths, ``length (M,)``, m.
-    """
-    reference_length = positive(reference_length, "reference_length")
-    path_budget = positive(path_budget, "path_budget")
-    if not isinstance(samples, (int, np.integer)) or samples < 1:
-        raise InputError("samples", "a positive integer", samples)
-    rng = np.random.default_rng(seed)
-    goals = np.array([g.xy for g in scenario.goals], dtype=np.float64).reshape(-1, 2)
-    k = scenario.target_index
-    start = np.asarray(scenario.robot.xy, dtype=np.float64)
-    arrive = float(scenario.robot.arrive_distance)
-    span = np.linalg.norm(goals[k] - start)
-    m = int(samples)
-    w1 = start + rng.uniform(-0.5, 0.5, (m, 2)) * span
-    w2 = goals[k] + rng.uniform(-0.5, 0.5, (m, 2)) * span
-    if proposal == "corridor":
-        h = m // 2
-        axis = (goals[k] - start) / max(span, 1e-9)
-        side = np.array([-axis[1], axis[0]])
-        a1, a2 = rng.uniform(0.0, 0.6, h), rng.uniform(0.4, 1.0, h)
-        o1, o2 = rng.uniform(-0.4, 0.4, h) * span, rng.uniform(-0.4, 0.4, h) * span
-        w1[:h] = start + (a1 * span)[:, None] * axis + o1[:, None] * side
-        w2[:h] = start + (a2 * span)[:, None] * axis + o2[:, None] * side
-    ang = rng.uniform(0.0, 2 * np.pi, m)
-    end = goals[k] + np.stack([np.cos(ang), np.sin(ang)], -1) * (arrive * rng.uniform(0.85, 1.0, m))[:, None]
-    pts = np.stack([np.broadcast_to(start, (m, 2)), w1, w2, end], 1)
-    cum = np.concatenate([np.zeros((m, 1)), np.cumsum(np.linalg.norm(np.diff(pts, axis=1), axis=-1), 1)], 1)
-    length = cum[:, -1]
-    keep = length <= path_budget * reference_length
-    pts, cum, length = pts[keep], cum[keep], length[keep]
-    ok = np.zeros(len(pts), bool)
-    for c in range(0, len(pts), 4096):  # in chunks: (chunk, 80, obstacles) distances
-        sl = slice(c, c + 4096)
-        dense = _along(pts[sl], cum[sl], np.linspace(0.0, 1.0, 80)[None] * length[sl, None])  # (chunk, 80, 2)
-        clear = clearance(scenario, dense.reshape(-1, 2)).reshape(dense.shape[:2])
-        ok[sl] = (clear.min(-1) >= 0.0) & \
-            ~(np.linalg.norm(dense[:, :-3] - goals[k], axis=-1) < 0.85 * arrive).any(-1)
-    return pts[ok], cum[ok], length[ok]
 
 
 def legibility_ceiling(scenario, reference_length: float, *, path_budget: float = 1.15, samples: int = 100_000,
@@ -147,7 +86,7 @@ def legibility_ceiling(scenario, reference_length: float, *, path_budget: float 
     Raises:
         InputError: a non-positive reference length, budget or sample count.
     """
-    pts, cum, length = _candidate_paths(scenario, reference_length, path_budget, samples, seed)
+    pts, cum, length = candidate_paths(scenario, reference_length, path_budget, samples, seed)
     goals = np.array([g.xy for g in scenario.goals], dtype=np.float64).reshape(-1, 2)
     k = scenario.target_index
     start = np.asarray(scenario.robot.xy, dtype=np.float64)
@@ -155,7 +94,7 @@ def legibility_ceiling(scenario, reference_length: float, *, path_budget: float 
     if len(pts) == 0:
         return {"L_soft": nan, "L_hard": nan, "min_p_target": nan, "path_soft": None, "path_margin": None,
                 "length_soft": nan, "length_margin": nan, "candidates": 0}
-    q = _along(pts, cum, np.asarray(PARTIAL_ENDS)[None] * length[:, None])  # (M, 3, 2)
+    q = along(pts, cum, np.asarray(PARTIAL_ENDS)[None] * length[:, None])  # (M, 3, 2)
     logits = -beta * (np.linalg.norm(q[..., None, :] - goals, axis=-1) - np.linalg.norm(start - goals, axis=-1))
     p = np.exp(logits - logits.max(-1, keepdims=True))
     p_target = (p / p.sum(-1, keepdims=True))[..., k]  # (M, 3)
@@ -165,7 +104,7 @@ def legibility_ceiling(scenario, reference_length: float, *, path_budget: float 
 
     def trajectory(i):
         s = np.linspace(0.0, length[i], 400)
-        xy = _along(pts[i:i + 1], cum[i:i + 1], s[None])[0]
+        xy = along(pts[i:i + 1], cum[i:i + 1], s[None])[0]
         return np.c_[s / speed, xy, np.zeros(len(s))]
 
     return {
@@ -222,7 +161,7 @@ def gated_ceilings(scenario, reference_length: float, *, models=("dragan",), pat
         check_model(m)
     if not isinstance(points, int) or points < 5 or (points - 1) % 4:
         raise InputError("points", "an integer ≥ 5 with points − 1 divisible by 4", points)
-    pts, cum, length = _candidate_paths(scenario, reference_length, path_budget, samples, seed, "corridor")
+    pts, cum, length = candidate_paths(scenario, reference_length, path_budget, samples, seed, "corridor")
     nan = float("nan")
     if len(pts) == 0:
         return {m: {"L_soft": nan, "L_hard": nan, "path_soft": None, "path_hard": None, "candidates": 0}
@@ -230,34 +169,20 @@ def gated_ceilings(scenario, reference_length: float, *, models=("dragan",), pat
     k = scenario.target_index
     speed = float(scenario.robot.max_speed)
     frac = np.linspace(0.0, 1.0, points)
-    xy = _along(pts, cum, frac[None] * length[:, None])  # (M, F, 2)
+    xy = along(pts, cum, frac[None] * length[:, None])  # (M, F, 2)
     mm, ff = xy.shape[:2]
-    ends = (np.asarray(PARTIAL_ENDS) * (points - 1)).round().astype(int)  # (3,)
-    if scenario.observers:
-        o = scenario.observers[scenario.target_observer_index]
-        d = xy - np.asarray(o.xy, float)
-        times = (frac[None] * length[:, None] / speed).ravel()
-        head = observer_headings(scenario, times).reshape(mm, ff) if len(o.heading_schedule) else float(o.heading)
-        vis = np.abs(wrap_angle(np.arctan2(d[..., 1], d[..., 0]) - head)) <= 0.5 * float(o.fov) + 1e-12
-        vis |= np.hypot(d[..., 0], d[..., 1]) < 1e-9
-    else:
-        vis = np.ones((mm, ff), bool)
-    last = np.maximum.accumulate(np.where(vis, np.arange(ff)[None], -1), axis=1)[:, ends]  # (M, 3)
+    last = last_seen(scenario, xy, frac[None] * length[:, None] / speed)  # (M, 3)
 
     def trajectory(i):
         s = np.linspace(0.0, length[i], 400)
-        p = _along(pts[i:i + 1], cum[i:i + 1], s[None])[0]
+        p = along(pts[i:i + 1], cum[i:i + 1], s[None])[0]
         return np.c_[s / speed, p, np.zeros(len(s))]
 
     out = {}
     for model in models:
         v = cost_to_go(scenario, xy.reshape(-1, 2), model).reshape(mm, ff, -1)  # (M, F, G)
         n_goals = v.shape[-1]
-        logits = -beta * (v - v[:, :1])
-        post = np.exp(logits - logits.max(-1, keepdims=True))
-        post /= post.sum(-1, keepdims=True)
-        b = np.take_along_axis(post, np.maximum(last, 0)[..., None], axis=1)  # (M, 3, G)
-        b = np.where(last[..., None] >= 0, b, 1.0 / n_goals)
+        b = gated_partial_beliefs(v, last, beta)  # (M, 3, G)
         p_star = b[..., k]
         runner = np.delete(b, k, axis=-1).max(-1) if n_goals > 1 else np.zeros_like(p_star)
         w = EQ11_WEIGHTS / EQ11_WEIGHTS.sum()

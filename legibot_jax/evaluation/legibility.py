@@ -15,11 +15,8 @@ from scipy.integrate import trapezoid
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation._inputs import as_trajectory, probability
 from legibot_jax.evaluation.observer import goal_posterior
+from legibot_jax.types import EQ11_WEIGHTS, PARTIAL_ENDS  # noqa: F401  (re-exported)
 
-#: Ends of the three partials as fractions of the run's duration.
-PARTIAL_ENDS = (0.25, 0.50, 0.75)
-#: Eq. 11 weights 1/k.
-EQ11_WEIGHTS = np.array([1.0, 1.0 / 2.0, 1.0 / 3.0])
 
 
 def eq11_score(correctness: Sequence[float]) -> float:

@@ -14,6 +14,7 @@ from legibot_jax.optimize import baseline_weights
 from legibot_jax.planner import LegibilityPlanner, plan_to_numpy
 from legibot_jax.control.controller import TrajectoryController
 from legibot_jax.geodesic import delivery_detour, geodesic_field
+from legibot_jax.route import legible_route
 from legibot_jax.scenario import Scenario, make_scene
 from legibot_jax.errors import CapacityError
 from legibot_jax.stack.bus import Bus
@@ -145,6 +146,7 @@ class PlannerNode:
         self.origin: np.ndarray | None = None  # where the current delivery began (set on the first scene)
         self.driven = 0.0  # distance driven since then, m (sampled at every scene)
         self._last_xy: np.ndarray | None = None  # where the robot was at the last scene
+        self.route: np.ndarray | None = None  # the delivery's legible route (planner.route = "legible")
         self.prev: Plan | None = None
         self.prev_t = 0.0
         self.log: list[dict] = []
@@ -199,6 +201,7 @@ class PlannerNode:
         xy = np.array(odom.xy, float)  # this scene's own copy
         if self.origin is None:
             self.origin, self.driven, self._last_xy = xy, 0.0, xy
+            self.route = self._legible_route(xy)
         self.driven += float(np.linalg.norm(xy - self._last_xy))
         self._last_xy = xy
         detour = self.detour(xy) if cfg.budget is not None else 0.0
@@ -207,7 +210,15 @@ class PlannerNode:
                           circle_vel=cvel, static_circles=static, segments=segments, grid=grid,
                           robot_xy=odom.xy, robot_yaw=odom.yaw, robot_vel=odom.vel_world,
                           robot_radius=scn.robot.radius, arrive_distance=scn.robot.arrive_distance,
-                          origin_xy=self.origin, detour=detour)
+                          origin_xy=self.origin, detour=detour, route=self.route)
+
+    def _legible_route(self, xy) -> np.ndarray | None:
+        """The new delivery's legible route from ``xy`` (:func:`legibot_jax.route.legible_route`, around the
+        scenario's static obstacles, read by its O*), or None: ``planner.route`` is "none", λ_route is 0 (the
+        baseline) or no candidate kept clear of the static obstacles."""
+        if self.planner.config.route != "legible" or not float(self.weights.lambda_route) > 0:
+            return None
+        return legible_route(self.scenario, start=xy, target=self.target)
 
     def detour(self, xy) -> float:
         r"""The current delivery's detour so far (:attr:`legibot_jax.types.Scene.detour`).
