@@ -18,7 +18,6 @@ from legibot_jax.evaluation.observer import goal_posterior
 from legibot_jax.types import EQ11_WEIGHTS, PARTIAL_ENDS  # noqa: F401  (re-exported)
 
 
-
 def eq11_score(correctness: Sequence[float]) -> float:
     r"""The legibility score of Eq. 11 from the per-partial correctness :math:`c_k \in [0, 1]`.
 
