@@ -32,7 +32,7 @@ from legibot_jax.types import EQ11_WEIGHTS, PARTIAL_ENDS, ROUTE_VERTICES
 
 #: Path budget of the route search: the route is at most this times the geodesic route to G*'s arrival disc.
 ROUTE_BUDGET = 1.15
-#: Candidates of the route search (about 0.5 s per delivery on the 2-core CPU).
+#: Candidates of the route search (0.03–0.3 s per delivery on the 2-core CPU).
 ROUTE_SAMPLES = 20_000
 #: Arc-length samples per candidate in the gated ranking (partials end at samples 12, 24 and 36).
 RANK_POINTS = 49
