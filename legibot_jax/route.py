@@ -172,8 +172,9 @@ def gated_partial_beliefs(v: np.ndarray, last: np.ndarray, beta: float = 1.0) ->
     return np.where(last[..., None] >= 0, b, 1.0 / n_goals)
 
 
-def legible_route(scenario, *, start=None, target: int | None = None, path_budget: float = ROUTE_BUDGET,
-                  samples: int = ROUTE_SAMPLES, seed: int = 0, beta: float = 1.0) -> np.ndarray | None:
+def legible_route(scenario, *, start=None, target: int | None = None, t0: float = 0.0,
+                  path_budget: float = ROUTE_BUDGET, samples: int = ROUTE_SAMPLES, seed: int = 0,
+                  beta: float = 1.0) -> np.ndarray | None:
     r"""The polyline that the FOV-gated straight-line observer reads best within ``path_budget`` × the route.
 
     The candidates (:func:`candidate_paths`, the ``"corridor"`` proposal) run from ``start`` to G*'s arrival
@@ -190,6 +191,7 @@ def legible_route(scenario, *, start=None, target: int | None = None, path_budge
         scenario: The :class:`~legibot_jax.scenario.Scenario` (its goals, observers, static obstacles).
         start: ``(2,)`` where the delivery begins, m (default: the scenario's robot start).
         target: Index of G* (default: the scenario's target).
+        t0: Scenario time at which the delivery begins, s: O*'s head schedule is read from there.
         path_budget: Allowed ratio to the geodesic route (> 0).
         samples: Number of candidates.
         seed: RNG seed of the candidates (the same seed gives the same route).
@@ -199,8 +201,10 @@ def legible_route(scenario, *, start=None, target: int | None = None, path_budge
         ``(4, 2)`` vertices S → w₁ → w₂ → E, m, or None when no candidate kept clear of the static obstacles.
 
     Raises:
-        InputError: a bad ``start``, ``target``, budget or sample count, naming it.
+        InputError: a bad ``start``, ``target``, ``t0``, budget or sample count, naming it.
     """
+    if isinstance(t0, bool) or not isinstance(t0, (int, float, np.floating, np.integer)) or not np.isfinite(t0):
+        raise InputError("t0", "a finite time, s", t0)
     from legibot_jax.geodesic import geodesic_field
 
     field = geodesic_field(scenario)  # the static obstacles' field: the same for any start and target
@@ -225,7 +229,7 @@ def legible_route(scenario, *, start=None, target: int | None = None, path_budge
     xy = along(pts, cum, s)  # (M, F, 2)
     goals = np.array([g.xy for g in scenario.goals], np.float64).reshape(-1, 2)
     v = np.linalg.norm(xy[..., None, :] - goals, axis=-1)  # (M, F, G): the straight-line cost-to-go
-    b = gated_partial_beliefs(v, last_seen(scenario, xy, s / float(scenario.robot.max_speed)), beta)
+    b = gated_partial_beliefs(v, last_seen(scenario, xy, t0 + s / float(scenario.robot.max_speed)), beta)
     soft = b[..., k] @ (EQ11_WEIGHTS / EQ11_WEIGHTS.sum())
     return pts[int(np.argmax(soft))].copy()
 

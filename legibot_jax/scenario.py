@@ -239,7 +239,7 @@ class Scenario:
             origin_xy: Where the delivery began; defaults to the scenario's start.
 
         With ``config.route = "legible"`` the scene carries the delivery's legible route, searched from
-        ``origin_xy`` (:func:`legibot_jax.route.legible_route`).
+        ``origin_xy`` with O*'s head schedule read from ``t`` (:func:`legibot_jax.route.legible_route`).
 
         Static obstacles (``circles``, ``segments``, the map) are baked into the scene's distance grid
         (:func:`bake_static_grid`, cached); the circle capacity holds the moving people.
@@ -273,7 +273,7 @@ class Scenario:
             robot_radius=self.robot.radius,
             arrive_distance=self.robot.arrive_distance,
             origin_xy=origin,
-            route=legible_route(self, start=origin) if cfg.route == "legible" else None,
+            route=legible_route(self, start=origin, t0=t) if cfg.route == "legible" else None,
         )
 
     @property

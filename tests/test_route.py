@@ -59,10 +59,26 @@ def test_the_route_starts_at_the_start_ends_at_the_arrival_disc_and_keeps_its_bu
         return legibility_score(scn, np.c_[s / scn.robot.max_speed, xy, np.zeros(len(s))], mode="soft")
 
     assert soft(route) > soft(straight) + 0.05
-    for kw, field in (({"target": 9}, "target"), ({"start": (0.0, math.nan)}, "start"), ({"samples": 0}, "samples")):
+    for kw, field in (({"target": 9}, "target"), ({"start": (0.0, math.nan)}, "start"), ({"samples": 0}, "samples"),
+                      ({"t0": math.inf}, "t0")):
         with pytest.raises(InputError) as e:
             legible_route(scn, **kw)
         assert e.value.field == field
+
+
+def test_the_gating_reads_the_head_schedule_from_the_delivery_start():
+    """head-turn's O* turns from 110° (t ≤ 4 s) to 70° (t ≥ 10 s), 120° of view: a point 150° off its axis is seen
+    at first, not later, so a delivery that begins at t0 = 10 s must not count it as seen."""
+    from legibot_jax.route import last_seen
+
+    scn = lj.load_scenario("head-turn")
+    o = scn.observers[scn.target_observer_index]
+    assert len(o.heading_schedule) and o.fov == pytest.approx(np.radians(120))
+    seen_early = np.asarray(o.xy) + 2.0 * np.array([np.cos(np.radians(150)), np.sin(np.radians(150))])
+    xy = np.broadcast_to(seen_early, (1, 9, 2))
+    times = np.linspace(0.0, 2.0, 9)[None]
+    assert np.all(last_seen(scn, xy, times) >= 0)
+    assert np.all(last_seen(scn, xy, times + 10.0) == -1)
 
 
 def _route_scene():

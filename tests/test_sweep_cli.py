@@ -24,6 +24,7 @@ def test_sweep_writes_json_and_plot(tmp_path, capsys):
     assert main(["sweep", *SCN, *SMALL, "--out", str(out), "--plot", str(png), "--paths"]) == 0
     d = json.loads(out.read_text())
     assert d["schema"] == "legibot-sweep/1" and d["horizon"] == 8 and d["loop"] == "closed"
+    assert d["objective"] == {"sim_form": "belief", "observers": "target", "route": "none"}
     assert d["lambda_sim"] == [0.0, 3.0] and d["lambda_fov"] == [0.0, 0.5, 1.0]
     assert [s["name"] for s in d["scenarios"]] == SCN
     for s in d["scenarios"]:

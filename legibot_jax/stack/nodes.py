@@ -201,7 +201,7 @@ class PlannerNode:
         xy = np.array(odom.xy, float)  # this scene's own copy
         if self.origin is None:
             self.origin, self.driven, self._last_xy = xy, 0.0, xy
-            self.route = self._legible_route(xy)
+            self.route = self._legible_route(xy, t)
         self.driven += float(np.linalg.norm(xy - self._last_xy))
         self._last_xy = xy
         detour = self.detour(xy) if cfg.budget is not None else 0.0
@@ -212,13 +212,13 @@ class PlannerNode:
                           robot_radius=scn.robot.radius, arrive_distance=scn.robot.arrive_distance,
                           origin_xy=self.origin, detour=detour, route=self.route)
 
-    def _legible_route(self, xy) -> np.ndarray | None:
-        """The new delivery's legible route from ``xy`` (:func:`legibot_jax.route.legible_route`, around the
-        scenario's static obstacles, read by its O*), or None: ``planner.route`` is "none", λ_route is 0 (the
-        baseline) or no candidate kept clear of the static obstacles."""
+    def _legible_route(self, xy, t: float) -> np.ndarray | None:
+        """The new delivery's legible route from ``xy`` at time ``t`` (:func:`legibot_jax.route.legible_route`,
+        around the scenario's static obstacles, read by its O*), or None: ``planner.route`` is "none", λ_route is 0
+        (the baseline) or no candidate kept clear of the static obstacles."""
         if self.planner.config.route != "legible" or not float(self.weights.lambda_route) > 0:
             return None
-        return legible_route(self.scenario, start=xy, target=self.target)
+        return legible_route(self.scenario, start=xy, target=self.target, t0=float(t))
 
     def detour(self, xy) -> float:
         r"""The current delivery's detour so far (:attr:`legibot_jax.types.Scene.detour`).

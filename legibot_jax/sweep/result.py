@@ -13,6 +13,8 @@ from legibot_jax.types import PlannerConfig, Status
 
 #: The JSON schema tag written by :meth:`SweepResult.to_dict`.
 SCHEMA = "legibot-sweep/1"
+#: The planner options that choose the legibility objective, recorded in the JSON's ``objective``.
+OBJECTIVE_FIELDS = ("sim_form", "observers", "route")
 #: Status names by code, for the JSON.
 STATUS_NAMES = [s.label for s in Status]
 
@@ -181,6 +183,7 @@ class SweepResult:
             "beta": self.beta,
             "horizon": self.config.horizon,
             "dt": self.config.dt,
+            "objective": {k: getattr(self.config, k) for k in OBJECTIVE_FIELDS},
             "status_names": STATUS_NAMES,
             "scenarios": per,
             "summary": {
