@@ -185,7 +185,7 @@ def legible_route(scenario, *, start=None, target: int | None = None, t0: float 
     .. math:: L_{soft} = \frac{\sum_k P_{\tau_k}(G^*)/k}{\sum_k 1/k}, \qquad
               P(G \mid q) \propto e^{-\beta\,(\lVert q - G\rVert - \lVert q_0 - G\rVert)},
 
-    :math:`\tau_k` the last sample O* sees by the end of partial k (:func:`gated_partial_beliefs`).
+    :math:`\tau_k` the last sample O* sees by the end of partial k (:func:`last_seen`, :func:`gated_partial_beliefs`).
 
     Args:
         scenario: The :class:`~legibot_jax.scenario.Scenario` (its goals, observers, static obstacles).
