@@ -8,6 +8,7 @@ starts first and compiles while this process does).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -406,6 +407,13 @@ def test_tune_choice_pastes_into_a_scenario(res, tmp_path):
     scn = parse_scenario(tomllib.loads(merged), source="merged")
     assert float(scn.weights.lambda_sim) == pytest.approx(choice.lambda_sim)
     assert float(scn.weights.lambda_fov) == pytest.approx(choice.lambda_fov)
+    # weights tuned under a non-default objective carry it: they mean something else without it
+    g = choice.sweeps[0]
+    routed = dataclasses.replace(choice, sweeps=[dataclasses.replace(g, config=g.config.replace(route="legible"))])
+    table = tomllib.loads(routed.to_toml())["planner"]
+    assert table == {"lambda_sim": choice.lambda_sim, "lambda_fov": choice.lambda_fov, "route": "legible"}
+    scn = parse_scenario(tomllib.loads(scenario_file.read_text() + "\n" + routed.to_toml()), source="merged")
+    assert scn.config.route == "legible"
 
 
 def test_tune_rejects_bad_targets(res):

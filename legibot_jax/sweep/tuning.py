@@ -27,7 +27,8 @@ from legibot_jax.errors import InputError
 from legibot_jax.rollout import RolloutConfig, default_steps, objective_grad_fn, rollout_scene, stack
 from legibot_jax.sweep.grid import base_weights, sweep
 from legibot_jax.sweep.ranges import DEFAULT_AXES, DEFAULT_LAMBDA_FOV, DEFAULT_LAMBDA_SIM, short_name
-from legibot_jax.sweep.result import STATUS_NAMES, SweepResult, num
+from legibot_jax.sweep.result import OBJECTIVE_FIELDS, STATUS_NAMES, SweepResult, num
+from legibot_jax.types import PlannerConfig
 from legibot_jax.sweep.scoring import nanmean0
 
 #: Defaults of :func:`tune` (and of ``legibot tune``'s help): points per axis of the grid refinement, the
@@ -100,7 +101,9 @@ class TuneResult:
                 f"scenario ({names}); the most legible is min L = {self.min_legibility:.3f} at {at}")
 
     def to_toml(self) -> str:
-        """The choice as a scenario ``[planner]`` table, one key per tuned weight (the evidence as comments)."""
+        """The choice as a scenario ``[planner]`` table, one key per tuned weight (the evidence as comments), plus the
+        objective options (``sim_form``, ``observers``, ``route``) the sweep ran with where they are not the defaults:
+        weights tuned with ``--route legible`` mean something else without it."""
         lines = [f"# legibot tune: smallest mean detour overhead with legibility L >= {self.target:g} "
                  f"({self.mode}, beta = {self.sweeps[0].beta:g}) on every scenario"]
         for name, p in self.per_scenario.items():
@@ -118,8 +121,11 @@ class TuneResult:
         lines.append(f"# grid: {grid}{how}")
         if not self.feasible:
             lines.append("# NO grid point met the target; these are the most legible weights found")
-        lines += ["[planner]", *(f"{a} = {_toml_float(v)}" for a, v in self.choice.items()), ""]
-        return "\n".join(lines)
+        lines += ["[planner]", *(f"{a} = {_toml_float(v)}" for a, v in self.choice.items())]
+        default = PlannerConfig()  # the objective the weights were tuned under, where it is not the default's
+        lines += [f'{k} = "{getattr(g.config, k)}"' for k in OBJECTIVE_FIELDS
+                  if getattr(g.config, k) != getattr(default, k)]
+        return "\n".join([*lines, ""])
 
     def to_dict(self) -> dict:
         """The choice as plain data (``legibot tune --evidence``'s ``"choice"``): the axes and one key per weight."""
