@@ -26,7 +26,6 @@ import dataclasses
 import numpy as np
 
 from legibot_jax.errors import InputError, positive
-from legibot_jax.geometry import wrap_angle
 from legibot_jax.obstacles import clearance
 from legibot_jax.types import EQ11_WEIGHTS, PARTIAL_ENDS, ROUTE_VERTICES
 
@@ -120,9 +119,8 @@ def candidate_paths(scenario, reference_length, path_budget, samples, seed, prop
 def last_seen(scenario, xy: np.ndarray, times: np.ndarray) -> np.ndarray:
     r"""For each of Eq. 11's partials, the last sample O* sees: −1 where O* has seen none yet.
 
-    A sample is seen when the robot's centre is within O*'s field of view (its heading at that time, from the
-    head schedule), :math:`|\operatorname{wrap}(\operatorname{atan2}(q - o) - \psi_o(t))| \le \theta_{fov}/2`;
-    a scenario without observers sees everything. Partial k ends at sample ``round(PARTIAL_ENDS[k] × (F − 1))``.
+    A sample is seen when the robot's centre is within O*'s field of view at that time
+    (:meth:`~legibot_jax.scenario.Observer.sees`); a scenario without observers sees everything. Partial k ends at sample ``round(PARTIAL_ENDS[k] × (F − 1))``.
 
     Args:
         scenario: The scenario (O*, its field of view and head schedule).
@@ -135,15 +133,7 @@ def last_seen(scenario, xy: np.ndarray, times: np.ndarray) -> np.ndarray:
     mm, ff = xy.shape[:2]
     ends = (np.asarray(PARTIAL_ENDS) * (ff - 1)).round().astype(int)  # (3,)
     if scenario.observers:
-        k = scenario.target_observer_index
-        o = scenario.observers[k]
-        d = xy - np.asarray(o.xy, float)
-        if len(o.heading_schedule):
-            head = np.array([scenario.observers_at(float(t))[k].heading for t in times.ravel()]).reshape(mm, ff)
-        else:
-            head = float(o.heading)
-        vis = np.abs(wrap_angle(np.arctan2(d[..., 1], d[..., 0]) - head)) <= 0.5 * float(o.fov) + 1e-12
-        vis |= np.hypot(d[..., 0], d[..., 1]) < 1e-9
+        vis = scenario.observers[scenario.target_observer_index].sees(xy, np.broadcast_to(times, (mm, ff)))
     else:
         vis = np.ones((mm, ff), bool)
     return np.maximum.accumulate(np.where(vis, np.arange(ff)[None], -1), axis=1)[:, ends]
@@ -209,10 +199,10 @@ def legible_route(scenario, *, start=None, target: int | None = None, t0: float 
 
     field = geodesic_field(scenario)  # the static obstacles' field: the same for any start and target
     if target is not None:
-        if isinstance(target, bool) or not isinstance(target, (int, np.integer)) or not 0 <= target < len(scenario.goals):
+        if isinstance(target, bool) or not isinstance(target, (int, np.integer)):
             raise InputError("target", f"a goal index in [0, {len(scenario.goals)})", target)
-        scenario = dataclasses.replace(
-            scenario, goals=tuple(dataclasses.replace(g, target=i == target) for i, g in enumerate(scenario.goals)))
+        if int(target) != scenario.target_index:  # another delivery: its O* is re-derived
+            scenario = scenario.with_target(int(target))
     if start is not None:
         xy = np.asarray(start, np.float64).reshape(-1)
         if xy.shape != (2,) or not np.all(np.isfinite(xy)):

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from legibot_jax.errors import CapacityError, InputError
+from legibot_jax.geometry import wrap_angle
 from legibot_jax.maps import distance_grid, load_map_yaml
 from legibot_jax.route import legible_route, pad_route
 from legibot_jax.types import (DEFAULT_WEIGHTS, ROUTE_VERTICES, PlannerConfig, Scene, Weights, check_kinematics,
@@ -88,6 +89,32 @@ class Observer:
         s = np.interp(t, sch[:, 0], np.sin(sch[:, 1]))
         c = np.interp(t, sch[:, 0], np.cos(sch[:, 1]))
         return float(math.atan2(s, c))
+
+    def headings_at(self, times) -> np.ndarray:
+        """Headings at ``times`` (any shape, s), rad: :meth:`heading_at` at each."""
+        t = np.asarray(times, np.float64)
+        if len(self.heading_schedule) == 0:
+            return np.full(t.shape, float(self.heading))
+        return np.array([self.heading_at(float(x)) for x in t.ravel()]).reshape(t.shape)
+
+    def sees(self, points, times) -> np.ndarray:
+        r"""Whether each point is inside the field of view at its time (no range limit).
+
+        .. math:: \big|\operatorname{wrap}\big(\operatorname{atan2}(q_y - o_y, q_x - o_x) - \psi_o(t)\big)\big|
+                  \le \theta_{fov}/2
+
+        A point at the observer's own position counts as seen.
+
+        Args:
+            points: ``(…, 2)`` positions, m.
+            times: ``(…)`` when each is there, s (the head schedule's time).
+
+        Returns:
+            ``(…)`` bool.
+        """
+        d = np.asarray(points, np.float64) - np.asarray(self.xy, np.float64)
+        dev = np.abs(wrap_angle(np.arctan2(d[..., 1], d[..., 0]) - self.headings_at(times)))
+        return (dev <= 0.5 * float(self.fov) + 1e-12) | (np.hypot(d[..., 0], d[..., 1]) < 1e-9)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -32,7 +32,6 @@ import numpy as np
 
 from legibot_jax.errors import InputError
 from legibot_jax.evaluation._inputs import as_trajectory, positive, prior_vector
-from legibot_jax.geometry import wrap_angle
 from legibot_jax.geodesic import GEODESIC_RESOLUTION, GeodesicField, geodesic_field  # noqa: F401  (re-exported)
 
 
@@ -61,7 +60,7 @@ def observer_index(scenario, observer=None) -> int:
 
 
 def observer_headings(scenario, times: np.ndarray, observer=None) -> np.ndarray:
-    """Heading (rad) of an observer at each time, from ``scenario.observers_at(t)``.
+    """Heading (rad) of an observer at each time (:meth:`~legibot_jax.scenario.Observer.headings_at`).
 
     Args:
         scenario: The scenario.
@@ -71,11 +70,7 @@ def observer_headings(scenario, times: np.ndarray, observer=None) -> np.ndarray:
     Returns:
         ``(T,)`` headings, rad.
     """
-    k = observer_index(scenario, observer)
-    obs = scenario.observers[k]
-    if len(obs.heading_schedule) == 0:
-        return np.full(len(times), float(obs.heading))
-    return np.array([scenario.observers_at(float(t))[k].heading for t in times])
+    return scenario.observers[observer_index(scenario, observer)].headings_at(np.asarray(times).reshape(-1))
 
 
 def in_field_of_view(scenario, trajectory, observer=None) -> np.ndarray:
@@ -86,7 +81,8 @@ def in_field_of_view(scenario, trajectory, observer=None) -> np.ndarray:
         \mathrm{vis}(t) = \big|\operatorname{wrap}\big(\operatorname{atan2}(q_y - o_y, q_x - o_x)
         - \psi_o(t)\big)\big| \le \theta_{fov}/2
 
-    (no range limit; a robot exactly at the observer's position counts as visible).
+    (no range limit; a robot exactly at the observer's position counts as visible;
+    :meth:`~legibot_jax.scenario.Observer.sees`).
 
     Args:
         scenario: The scenario.
@@ -97,13 +93,7 @@ def in_field_of_view(scenario, trajectory, observer=None) -> np.ndarray:
         ``(T,)`` bool.
     """
     traj = as_trajectory(trajectory)
-    k = observer_index(scenario, observer)
-    obs = scenario.observers[k]
-    d = traj[:, 1:3] - np.asarray(obs.xy, dtype=np.float64)[None]
-    bearing = np.arctan2(d[:, 1], d[:, 0])
-    dev = np.abs(wrap_angle(bearing - observer_headings(scenario, traj[:, 0], k)))
-    at_eye = np.hypot(d[:, 0], d[:, 1]) < 1e-9
-    return (dev <= 0.5 * float(obs.fov) + 1e-12) | at_eye
+    return scenario.observers[observer_index(scenario, observer)].sees(traj[:, 1:3], traj[:, 0])
 
 
 def goal_posterior(scenario, trajectory, beta: float = 1.0, prior=None, fov_gating: bool = True,
