@@ -391,8 +391,10 @@ t2 = time.perf_counter()
 print(t2 - t1, sum(compile_s), _latency(p, scn.scene, scn.weights, n=200)[0] / 1e3)
 """
 
-#: XLA:CPU options measured by :func:`xla_rows` (README "Benchmarks"): none is the default.
-XLA_OPTIONS = ("--xla_cpu_use_fusion_emitters=false",)
+#: XLA:CPU options measured by :func:`xla_rows` (README "Benchmarks"): none is the default. The last pair compiles
+#: fastest and plans slowest (a one-shot ``legibot plan`` with no stored program is where it could pay).
+XLA_OPTIONS = ("--xla_cpu_use_fusion_emitters=false",
+               "--xla_cpu_use_fusion_emitters=false --xla_backend_optimization_level=0")
 
 
 def xla_rows(options=XLA_OPTIONS, rounds: int = 3) -> list[dict]:

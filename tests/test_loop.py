@@ -262,7 +262,8 @@ def test_demo_writes_its_table_runs_plot_and_gif(planner, tmp_path, capsys):
         run = json.loads((out / f"{name}-{row['planner']}.json").read_text())
         assert row["arrived"] and row["collisions"] == 0 and run["planner"] == row["planner"]
         ev = evaluate_run(scn, np.asarray(run["trajectory"], float))
-        assert ev["L_soft"] == pytest.approx(row["L_soft"], abs=1e-6)
+        # the run file's rows are rounded to 0.1 mm (and the run's yaw to 10⁻⁴ rad): L_soft moves by ~10⁻⁶ with that
+        assert ev["L_soft"] == pytest.approx(row["L_soft"], abs=1e-4)
     assert rows[0]["L_soft"] > rows[1]["L_soft"]  # the legible run reads as going to its target sooner
     with Image.open(out / f"{name}-legible.gif") as im:
         assert im.n_frames > 10

@@ -458,13 +458,16 @@ def test_a_batch_filler_ends_at_once_and_leaves_the_real_rollouts_as_they_are():
     alone = jax.device_get(f(stack([e_rs] * 6), stack([e_w] * 6)))
     assert [int(n) for n in alone.n_rows] == [1] * 6 and int(np.sum(alone.replans)) == 0
 
+    # 7 items in batches of 6 (f's program again): the first batch is ``copies``' input, the second one item
+    # and five fillers
     make = lambda shard: rollout_fn(cfg, 24, True, shard, 2)  # noqa: E731
-    out, timing = run_batches(pc, [rs] * 5, ws, batch_size=4, make_fn=make, pad=ended_item)
-    repeated, _ = run_batches(pc, [rs] * 5, ws, batch_size=4, make_fn=make)  # the default: the last item again
+    items = ws + ws[-1:] * 2
+    out, timing = run_batches(pc, [rs] * 7, items, batch_size=6, make_fn=make, pad=ended_item)
+    repeated, _ = run_batches(pc, [rs] * 7, items, batch_size=6, make_fn=make)  # the default: the last item again
     np.testing.assert_array_equal(out.trajectory, repeated.trajectory)
-    np.testing.assert_array_equal(out.trajectory, copies.trajectory[:5])
-    assert timing["batches"] == 2 and timing["plans"] == 5
-    assert timing["plans_per_s"] == pytest.approx(1 / timing["run_s"])  # one item after the first batch, not 4
+    np.testing.assert_array_equal(out.trajectory, np.concatenate([copies.trajectory, copies.trajectory[5:]]))
+    assert timing["batches"] == 2 and timing["plans"] == 7
+    assert timing["plans_per_s"] == pytest.approx(1 / timing["run_s"])  # one item after the first batch, not 6
 
     sc = planner_scene(rs, jnp.float32(0.0), rs.scene.robot_xy, rs.scene.robot_yaw, jnp.zeros(2, jnp.float32))
     t1 = pc.horizon + 1
