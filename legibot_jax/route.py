@@ -120,7 +120,8 @@ def last_seen(scenario, xy: np.ndarray, times: np.ndarray) -> np.ndarray:
     r"""For each of Eq. 11's partials, the last sample O* sees: −1 where O* has seen none yet.
 
     A sample is seen when the robot's centre is within O*'s field of view at that time
-    (:meth:`~legibot_jax.scenario.Observer.sees`); a scenario without observers sees everything. Partial k ends at sample ``round(PARTIAL_ENDS[k] × (F − 1))``.
+    (:meth:`~legibot_jax.scenario.Observer.sees`); a scenario without observers sees everything. Partial k ends
+    at sample ``round(PARTIAL_ENDS[k] × (F − 1))``.
 
     Args:
         scenario: The scenario (O*, its field of view and head schedule).

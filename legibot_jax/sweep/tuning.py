@@ -28,8 +28,8 @@ from legibot_jax.rollout import RolloutConfig, default_steps, objective_grad_fn,
 from legibot_jax.sweep.grid import base_weights, sweep
 from legibot_jax.sweep.ranges import DEFAULT_AXES, DEFAULT_LAMBDA_FOV, DEFAULT_LAMBDA_SIM, short_name
 from legibot_jax.sweep.result import OBJECTIVE_FIELDS, STATUS_NAMES, SweepResult, num
-from legibot_jax.types import PlannerConfig
 from legibot_jax.sweep.scoring import nanmean0
+from legibot_jax.types import PlannerConfig
 
 #: Defaults of :func:`tune` (and of ``legibot tune``'s help): points per axis of the grid refinement, the
 #: overhead's weight μ in the gradient objective, and the gradient ascent's steps.
