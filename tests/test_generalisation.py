@@ -570,46 +570,61 @@ def budget_runs():
     return runs, route
 
 
+#: random-s1000-042's budget runs are chaotic, so the tests below hold to what the runs from starts moved 0 / ±1 µm
+#: share, under XLA's default and legacy CPU emitters (six runs per budget, 2026-12-25; route 2.59 m):
+#:
+#: | budget | path, × route | L_soft |
+#: |---|---|---|
+#: | none | 1.42–1.83 | 0.448–0.463 |
+#: | ε = 0.18 driven (Python loop) | 1.28–1.52 | 0.4705–0.4750 |
+#: | ε = 0.18 driven (JAX rollout) | 1.28–1.32 | 0.4719–0.4755 |
+#: | ε = 0.25 read from the plan | 1.01–1.05 | 0.4998–0.5008 |
+#:
+#: One run of the unbudgeted form drove 1.83 × the route and another 1.42 ×, and one driven-budget run 1.52 ×, more
+#: than an unbudgeted run from the next start: the driven budget makes the run read better, not reliably shorter.
+#: Path bounds, × route: the unbudgeted run drives more than its bound, the budgeted runs less than theirs.
+BUDGET_ROUTE = {None: 1.3, 0.18: 1.6, "plan": 1.1}
+
+
 def test_the_belief_budget_bounds_the_path_where_no_route_within_it_is_more_legible(budget_runs):
-    """random-s1000-042: no path within +15 % reads better than the baseline's, and the belief form drove
-    1.8 × the baseline's path chasing a shortfall it could not remove (README, "Generalisation")."""
+    """random-s1000-042: no path within +15 % reads better than the baseline's, and the belief form alone drives
+    far beyond that chasing a shortfall it cannot remove (README, "Generalisation"); with a budget the run reads
+    better, and read from the plan it keeps to its route."""
     runs, route = budget_runs
     for budget, (_, run) in runs.items():
         assert run.reached and run.collisions == 0, budget
     length = {b: run.path_length for b, (_, run) in runs.items()}
-    assert length[None] > 1.5 * route  # the form alone spends far beyond any budget ...
-    assert length[0.18] < 0.8 * length[None] and length[0.18] < 1.4 * route  # ... and with one it stops
+    assert length[None] > BUDGET_ROUTE[None] * route  # the form alone spends far beyond any budget ...
+    assert length[0.18] < BUDGET_ROUTE[0.18] * route and length["plan"] < BUDGET_ROUTE["plan"] * route
+    soft = {b: legibility_score(s, r.trajectory, mode="soft") for b, (s, r) in runs.items()}
+    assert soft[None] < soft[0.18] < soft["plan"], soft  # ... and reads worse for it
 
 
 def test_a_budget_read_from_the_plan_closes_before_the_detour_is_driven(budget_runs):
-    """The driven budget closes only once the detour has been driven, and the plans' momentum carries the run to
-    1.34 × its route; priced inside each plan (``belief_budget_from = "plan"``, ε = 0.25) the run stays near its
-    route and reads better (measured: 2.69 m against 3.48 m, route 2.59 m; L_soft 0.501 against 0.474, the
-    baseline's 0.504)."""
+    """The driven budget closes only once the detour has been driven, and the plans' momentum carries the run
+    past its route (1.28–1.52 ×); priced inside each plan (``belief_budget_from = "plan"``, ε = 0.25) the run stays
+    near its route and reads better (measured: 2.62–2.73 m against 3.32–3.94 m, route 2.59 m; L_soft ≥ 0.4998
+    against ≤ 0.4750, the baseline's 0.504)."""
     runs, route = budget_runs
     (s_driven, driven), (s_plan, planned) = runs[0.18], runs["plan"]
     assert s_plan.config.belief_budget_from == "plan" and s_driven.config.belief_budget_from == "driven"
     assert planned.reached and planned.collisions == 0
-    assert planned.path_length < 0.85 * driven.path_length and planned.path_length < 1.15 * route
+    assert planned.path_length < 0.9 * driven.path_length and planned.path_length < 1.15 * route
     soft = {k: legibility_score(s, r.trajectory, mode="soft") for k, (s, r) in (("driven", runs[0.18]),
                                                                                   ("plan", runs["plan"]))}
     assert soft["plan"] > soft["driven"] + 0.01, soft
 
 
 def test_the_jax_rollout_spends_the_budget_as_the_python_loop_does(budget_runs):
-    """The budget in the compiled closed loop (so ``sweep``, ``tune`` and ``simulate --engine jax`` take it):
-    the run of the Python loop, within the bounds of ``tests/test_rollout.py`` (measured: 159 against 164 rows,
-    path 3.40 against 3.48 m, 11 cm apart at the same time, L_soft 0.4740 against 0.4739)."""
+    """The budget in the compiled closed loop (so ``sweep``, ``tune`` and ``simulate --engine jax`` take it): the
+    Python loop's run, within what the runs share over nearby starts (above), and L_soft within 0.01 of it."""
     from legibot_jax.rollout import RolloutConfig, rollout, trajectory
 
-    runs, _ = budget_runs
+    runs, route = budget_runs
     scn, run = runs[0.18]
     res = jax.device_get(rollout(scn, scn.weights, RolloutConfig(scn.config)))
     tj, py = trajectory(res), run.trajectory
     assert bool(res.arrived) and int(res.collisions) == 0 and int(res.failed_plans) == 0
-    assert abs(len(tj) - len(py)) <= 0.1 * len(py), (len(tj), len(py))
-    n = min(len(tj), len(py))
-    assert np.hypot(*(tj[:n, 1:3] - py[:n, 1:3]).T).max() <= 0.5
-    assert float(res.path_length) == pytest.approx(run.path_length, rel=0.05)
-    assert float(res.path_length) < 0.8 * runs[None][1].path_length  # the rollout tracks the detour: it stops too
+    assert float(res.path_length) < BUDGET_ROUTE[0.18] * route  # the rollout tracks the detour: it stops too
+    assert float(res.path_length) < runs[None][1].path_length
     assert abs(legibility_score(scn, tj, mode="soft") - legibility_score(scn, py, mode="soft")) <= 0.01

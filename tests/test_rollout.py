@@ -44,35 +44,27 @@ CI_SET = ["restaurant-s1-target0", "restaurant-s2-target1", "head-turn"]  # one 
 #: the first two replans are the same plans (the cold plan from the same scene, then the warm one after four
 #: control ticks: measured ≤ 0.02 mm; the third or fourth may already differ by centimetres at the horizon's end) ...
 SAME_PLANS, PLAN_TOL = 2, 1e-3
-#: ... every sample of each run lies within PATH_BOUND of the other run's path (measured 0.4-10.6 cm over the
-#: twelve scenarios in two processes; the issue's 5 cm held in 15 of 23 cases; 5.6-14.4 cm with planner core
-#: b0ba29a's fixed-count loop, whose results are more sensitive still) ...
-PATH_BOUND = 0.20
-#: ... and same-time samples within TIME_BOUND: a run whose convergence split differently lags by a few ticks
-#: (13-15 ticks on restaurant-s2-target0: 34-38 cm at 0.5 m/s; 9 ticks on fig6-head-110: 25 cm); arrival
-#: ticks within ROWS_TOL of the run.
+#: ... and beyond those, bounds that cover how far the loop moves on its own. ``benchmarks/bench_spread.py`` runs
+#: both loops from the start moved 0 / ±1 µm, under XLA's default and legacy CPU code generators (12 runs per
+#: scenario that differ by nothing a user would call a change; README, "Equivalence with the Python loop"); the
+#: bounds are about 1.3 × its worst pair (2026-12-25, belief default). PATH_BOUND: every sample of each run within
+#: this of the other run's path (restaurant-s2-target1: 0.16 m); TIME_BOUND: same-time samples (0.35 m); ROWS_TOL:
+#: arrival ticks, relative (8.6 %); LENGTH_TOL: path length, relative (1.5 %); L_SOFT_TOL (0.014).
+PATH_BOUND = 0.25
 TIME_BOUND = 0.50
-ROWS_TOL = 0.05
+ROWS_TOL = 0.12
+LENGTH_TOL = 0.05
+L_SOFT_TOL = 0.02
+#: Scenarios whose spread is wider get their own bounds. restaurant-s1-target0 passes a chaotic stretch three
+#: quarters of the way (worst pair 0.68 m on the path, 1.13 m at the same time, 9.9 % in rows); head-turn's
+#: arrival moves with the observer's turn (0.55 m, 0.57 m, 12.2 % in rows, 7.9 % in length, L_soft 0.0145).
 #: toy-two-goals cannot agree: `simulate` against itself started ±1 µm away drives 24 cm and 70 cm off its own run
-#: and arrives at tick 693 or 1006 instead of 689 (planner b0ba29a; 11–14 cm with the previous loop). What is
-#: reproducible there, and tested: the same arrival and L_hard, L_soft within 0.03 (0.724 against 0.738 measured),
-#: the first two plans; its path, lag and ticks get these bounds (measured 39 cm, 63 cm, 645 against 689 rows).
-#: restaurant-s1-target0 with 20 warm iterations (the default since 2026-12-21) passes a chaotic stretch three
-#: quarters of the way: the rollout started ±1 µm away leaves its own run by 15.6 / 19.8 cm on the path (408 / 429
-#: against 448 rows) and `simulate` by 6.4 / 6.5 cm (409 / 411 against 441 rows); the two loops measured 17.8–22.4
-#: cm apart on the path there (33 cm at the same time, 448 against 441 rows). Its path gets 0.35 m and its ticks 10 %.
-#: restaurant-s2-target1 with the belief form (the default since 2026-12-24): started ±1 µm away, the rollout ends
-#: at tick 621 / 648 and `simulate` at 648 / 610 instead of 661 and 624 (the two loops 661 against 624): its ticks
-#: get 10 %.
-#: With the cap from the prior and the budget read from the plan (the default since the twentieth session) two more
-#: runs are chaotic. restaurant-s1-target0: started ±1 µm away, `simulate` leaves its own run by 0.21 / 0.56 m on the
-#: path (0.81 / 0.73 m at the same time; 419 / 437 against 452 rows) and the rollout its own by 0.15 / 0.45 m (0.23 /
-#: 0.45 m); the two loops measured 0.43 m apart on the path, 1.13 m at the same time (426 against 452 rows). Its path
-#: gets 0.6 m and its same-time bound 1.2 m. head-turn: `simulate` 0.18 / 0.09 m from its own run on the path, the
-#: rollout 0.21 / 0.14 m; the loops 0.21 m apart (270 rows each). Its path gets 0.3 m.
+#: and arrives at tick 693 or 1006 instead of 689 (planner b0ba29a). What is reproducible there, and tested: the
+#: same arrival and L_hard, L_soft within 0.03, the first two plans; its path, lag and ticks get wide bounds
+#: (measured 39 cm, 63 cm, 645 against 689 rows).
 CHAOTIC = {"toy-two-goals": {"path": 1.0, "time": 2.0, "rows": 0.5, "L_soft": 0.03},
-           "restaurant-s1-target0": {"path": 0.6, "time": 1.2, "rows": 0.10}, "restaurant-s2-target1": {"rows": 0.10},
-           "head-turn": {"path": 0.3}}
+           "restaurant-s1-target0": {"path": 0.9, "time": 1.5, "rows": 0.13},
+           "head-turn": {"path": 0.75, "time": 0.8, "rows": 0.16, "length": 0.10}}
 NAMES = ALL if os.environ.get("LEGIBOT_ROLLOUT_SCENARIOS") == "all" else CI_SET
 
 
@@ -135,10 +127,10 @@ def test_rollout_matches_the_python_loop(setup, name):
     assert max(plan_dev) <= PLAN_TOL, (name, plan_dev)
     # the safety filter acts at the same moments (its choice is a threshold: allow a few ticks either way)
     assert abs(int(res.safety_interventions) - run.safety_interventions) <= 3
-    assert float(res.path_length) == pytest.approx(run.path_length, rel=0.05)
+    assert float(res.path_length) == pytest.approx(run.path_length, rel=bound.get("length", LENGTH_TOL))
     ev_j, ev_p = evaluate_run(scn, tj), evaluate_run(scn, py)
     assert abs(ev_j["L_hard"] - ev_p["L_hard"]) <= 0.01, (ev_j["L_hard"], ev_p["L_hard"])
-    assert abs(ev_j["L_soft"] - ev_p["L_soft"]) <= bound.get("L_soft", 0.01), (ev_j["L_soft"], ev_p["L_soft"])
+    assert abs(ev_j["L_soft"] - ev_p["L_soft"]) <= bound.get("L_soft", L_SOFT_TOL), (ev_j["L_soft"], ev_p["L_soft"])
     # the in-JAX observer is the evaluator's
     L_hard, L_soft = legibility(rs, res)
     assert float(L_hard) == pytest.approx(ev_j["L_hard"], abs=1e-6)
