@@ -17,8 +17,9 @@ Beside it, the compiled executable itself is stored (``plan_step-<key>-<machine>
 :mod:`jax.experimental.serialize_executable`): a later process on the same machine loads it and plans
 at once, with no lowering and no compile-cache lookup (together ≈ 0.7 s of a second process's first plan).
 Executables are compiled for the host CPU, so ``<machine>`` digests what one depends on beyond the program:
-the CPU's model and feature flags, ``XLA_FLAGS``, the device kind and count. A missing or unreadable one is
-compiled (a persistent-cache hit when the cache is on) and written again. Like JAX's own cache, these files
+the CPU's model and feature flags, ``XLA_FLAGS``, the package's compile options (:mod:`legibot_jax.xla`), the
+device kind and count. A missing or unreadable one is compiled (a persistent-cache hit when the cache is on) and
+written again. Like JAX's own cache, these files
 are loaded with :mod:`pickle`: keep the folder as private as the cache.
 
 The exported programs live in ``aot/`` inside JAX's persistent compilation cache folder
@@ -45,7 +46,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from legibot_jax import registry
+from legibot_jax import registry, xla
 from legibot_jax.optimize import plan_step as traced_step
 from legibot_jax.types import Plan, PlannerConfig
 
@@ -177,7 +178,8 @@ def _machine_digest() -> str:
 
         cpu = f"{platform.machine()}|{platform.processor()}"
     dev = jax.devices()
-    parts = [cpu, os.environ.get("XLA_FLAGS", ""), dev[0].device_kind, str(len(dev)), jax.default_backend()]
+    parts = [cpu, os.environ.get("XLA_FLAGS", ""), json.dumps(xla.compiler_options(), sort_keys=True),
+             dev[0].device_kind, str(len(dev)), jax.default_backend()]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
 
@@ -254,7 +256,7 @@ def _compile(exported, leaves, xpath: Path):
     control loop, whose first plans were then all late).
     """
     one = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-    fn = jax.jit(exported.call, in_shardings=one).lower(*leaves).compile()
+    fn = jax.jit(exported.call, in_shardings=one).lower(*leaves).compile(compiler_options=xla.compiler_options())
     _save_executable(fn, xpath, leaves)
     return fn
 

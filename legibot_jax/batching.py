@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
+from legibot_jax import xla
 from legibot_jax.errors import InputError
 from legibot_jax.optimize import plan_step
 from legibot_jax.registry import TERMS
@@ -85,12 +86,12 @@ def shard_batch(f: Callable, devices: tuple = (), sharing: Sharing | None = None
             every device. None: all of them.
     """
     if len(devices) <= 1:
-        return jax.jit(f)
+        return xla.jit(f)
     from jax.sharding import Mesh, PartitionSpec as P
 
     mesh = Mesh(np.array(devices), ("batch",))
     in_specs = (P("batch"), P("batch")) if sharing is None else _axes(sharing, P("batch"), P())
-    return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=P("batch"), check_vma=False))
+    return xla.jit(jax.shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=P("batch"), check_vma=False))
 
 
 def shared_leaves(items: list) -> tuple:

@@ -17,6 +17,7 @@ import sys
 import warnings
 from pathlib import Path
 
+from legibot_jax import xla
 from legibot_jax.argtypes import (OBJECTIVE_FLAGS, WEIGHT_FLAGS, add_objective_args, add_weight_args,  # noqa: F401
                                   load_with_overrides, non_negative_int, objective_overrides, positive_int,
                                   weight_overrides, with_objective_args)
@@ -175,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     warnings.formatwarning = lambda message, category, *a, **k: f"warning ({category.__name__}): {message}\n"
     try:
         check_output_options(parser, args)  # before any computation
+        xla.mode()  # LEGIBOT_JAX_XLA, checked before any program is compiled
         enable_compilation_cache()
         return int(args.func(args) or 0)
     except InputError as e:

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
+from legibot_jax import xla
 from legibot_jax.optimize import plan_step
 from legibot_jax.scenario import make_scene
 from legibot_jax.types import PlannerConfig, Scene, Status, make_weights
@@ -69,7 +70,7 @@ def batched_planner(config: PlannerConfig):
     wp = jnp.zeros((t1, 2), jnp.float32)
     we = jnp.zeros((config.max_goals, t1, 2), jnp.float32)
 
-    @jax.jit
+    @xla.jit
     def f(scenes, weights):
         return jax.vmap(lambda s: plan_step(s, weights, wp, we, jnp.asarray(False), jnp.asarray(0.0),
                                             config=config))(scenes)

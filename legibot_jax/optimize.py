@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from legibot_jax import costs, registry
+from legibot_jax import costs, registry, xla
 from legibot_jax.geometry import safe_norm
 from legibot_jax.types import Plan, PlannerConfig, Scene, Status, Weights
 
@@ -746,7 +746,7 @@ def stalled(scene: Scene) -> jax.Array:
     return (safe_norm(scene.robot_vel) < STALL_SPEED) & far
 
 
-@partial(jax.jit, static_argnames=("config",))
+@xla.jit(static_argnames=("config",))
 def plan_step(scene: Scene, weights: Weights, warm_path: jax.Array, warm_expected: jax.Array,
               has_warm: jax.Array, elapsed: jax.Array, warm_candidates: jax.Array | None = None,
               warm_start: jax.Array | None = None, active: jax.Array | None = None, *,

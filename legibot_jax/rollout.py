@@ -67,6 +67,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from legibot_jax import xla
 from legibot_jax.batching import resolve_devices, shard_batch
 from legibot_jax.errors import CapacityError, InputError
 from legibot_jax.geodesic import delivery_detour, field_at, geodesic_field
@@ -878,7 +879,7 @@ def rollout_fn(config: RolloutConfig, steps: int, batched: bool = False, devices
         raise InputError("chunk", "None or a positive number of rollouts", chunk)
     f = lambda rs, w: _run(rs, w, config, steps)  # noqa: E731
     if not batched:
-        return jax.jit(f)
+        return xla.jit(f)
     vf = jax.vmap(f)
 
     def chunked(rs, w):
@@ -1017,7 +1018,7 @@ def _objective_grad(config: RolloutConfig, steps: int, mu: float, beta: float):
         g, (J, aux) = jax.jacfwd(f, has_aux=True)(theta, idx, scenes, weights, base_detour)
         return J, g, aux
 
-    return jax.jit(vg)
+    return xla.jit(vg)
 
 
 def objective_grad_fn(config: RolloutConfig, steps: int, mu: float, beta: float = 1.0, axes=OBJECTIVE_AXES):

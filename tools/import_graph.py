@@ -40,7 +40,7 @@ from pathlib import Path
 #: * commands: the CLI, its shared options and the command modules.
 LAYERS = (
     ("core", ("errors", "registry", "types", "geometry", "cost_primitives", "costs", "legibility_objectives",
-              "optimize", "planner", "aot", "batching", "maps", "outputs", "tables")),
+              "optimize", "planner", "aot", "batching", "maps", "outputs", "tables", "xla")),
     ("scenario", ("", "scenario", "scenario_random", "obstacles", "geodesic", "route", "plotting", "plan_once",
                   "fuzz")),
     ("stack", ("stack", "control")),
