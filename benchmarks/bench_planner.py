@@ -16,8 +16,9 @@ Run ``python benchmarks/bench_planner.py``; it prints a markdown table. ``run()`
   (:func:`step_rows`); the trace / lower / compile split.
 * **split rows** (:func:`split_rows`, ``--split-only``) — a warm replan's fixed work against one warm
   iteration, from ``warm_iters`` = 1 and 20 run in alternated blocks.
-* **XLA rows** (:func:`xla_rows`, ``--xla-only``) — first plan, backend compile and warm replan with and
-  without XLA:CPU options, in fresh alternated processes.
+* **XLA rows** (:func:`xla_rows`, ``--xla-only``) — first plan, backend compile and warm replan under XLA's
+  defaults, the package's compile options (:mod:`legibot_jax.xla`) and those with ``-O0``, in fresh alternated
+  processes.
 """
 
 from __future__ import annotations
@@ -391,38 +392,42 @@ t2 = time.perf_counter()
 print(t2 - t1, sum(compile_s), _latency(p, scn.scene, scn.weights, n=200)[0] / 1e3)
 """
 
-#: XLA:CPU options measured by :func:`xla_rows` (README "Benchmarks"): none is the default. The last pair compiles
-#: fastest and plans slowest (a one-shot ``legibot plan`` with no stored program is where it could pay).
-XLA_OPTIONS = ("--xla_cpu_use_fusion_emitters=false",
-               "--xla_cpu_use_fusion_emitters=false --xla_backend_optimization_level=0")
+#: XLA:CPU settings measured by :func:`xla_rows` (README "Benchmarks"): ``(label, environment)``. The package's
+#: default is ``LEGIBOT_JAX_XLA=fast-compile`` (:mod:`legibot_jax.xla`: fusion emitters off, per program); the last
+#: adds ``-O0`` through ``XLA_FLAGS`` and compiles fastest and plans slowest.
+XLA_SETTINGS = (
+    ("XLA's defaults (LEGIBOT_JAX_XLA=default)", {"LEGIBOT_JAX_XLA": "default"}),
+    ("fusion emitters off (LEGIBOT_JAX_XLA=fast-compile, the default)", {"LEGIBOT_JAX_XLA": "fast-compile"}),
+    ("fusion emitters off and --xla_backend_optimization_level=0",
+     {"LEGIBOT_JAX_XLA": "fast-compile", "XLA_FLAGS": "--xla_backend_optimization_level=0"}),
+)
 
 
-def xla_rows(options=XLA_OPTIONS, rounds: int = 3) -> list[dict]:
-    """First plan, its backend compile and the warm replan with and without each XLA:CPU option.
+def xla_rows(settings=XLA_SETTINGS, rounds: int = 3) -> list[dict]:
+    """First plan, its backend compile and the warm replan under each XLA:CPU setting.
 
-    Each option runs in fresh processes (``XLA_FLAGS`` is read when the backend starts), cache off,
-    alternated with the default ``rounds`` times on restaurant-s1-target0; medians of the rounds, and the
-    warm replan is the median of 200 in each process. An option the installed jaxlib does not know aborts
-    its process; its row then says so.
+    Each setting runs in fresh processes (``XLA_FLAGS`` is read when the backend starts), cache off,
+    alternated ``rounds`` times on restaurant-s1-target0; medians of the rounds, and the warm replan is the
+    median of 200 in each process. An option the installed jaxlib does not know aborts its process; its row
+    then says so.
     """
-    runs = {o: [] for o in ("",) + tuple(options)}
+    runs = {label: [] for label, _ in settings}
     for _ in range(rounds):
-        for o in runs:
-            flags = (os.environ.get("XLA_FLAGS", "") + " " + o).strip()
-            env = dict(os.environ, LEGIBOT_JAX_CACHE="off", XLA_FLAGS=flags)
+        for label, over in settings:
+            env = dict(os.environ, LEGIBOT_JAX_CACHE="off", **{k: v for k, v in over.items() if k != "XLA_FLAGS"})
+            env["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + over.get("XLA_FLAGS", "")).strip()
             code = XLA_PROBE.replace("BENCH_DIR", repr(os.path.dirname(os.path.abspath(__file__))))
             out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
-            runs[o].append(tuple(map(float, out.stdout.split())) if out.returncode == 0 else None)
+            runs[label].append(tuple(map(float, out.stdout.split())) if out.returncode == 0 else None)
     rows = []
-    for o, rs in runs.items():
+    for label, rs in runs.items():
         ok = [r for r in rs if r is not None]
-        name = o or "XLA's defaults"
         if not ok:
-            rows.append({"benchmark": f"XLA option {name}", "value": float("nan"), "unit": "s",
+            rows.append({"benchmark": f"XLA setting {label}", "value": float("nan"), "unit": "s",
                          "note": "the process failed (an option this jaxlib does not know aborts it)"})
             continue
         first, comp, warm = (float(np.median([r[i] for r in ok])) for i in range(3))
-        rows.append({"benchmark": f"first plan, {name}", "value": first, "unit": "s",
+        rows.append({"benchmark": f"first plan, {label}", "value": first, "unit": "s",
                      "note": f"backend compile {comp:.2f} s; warm replan median {warm * 1e3:.2f} ms; "
                              f"{len(ok)} fresh processes, alternated, cache off"})
     return rows

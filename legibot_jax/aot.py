@@ -256,7 +256,7 @@ def _compile(exported, leaves, xpath: Path):
     control loop, whose first plans were then all late).
     """
     one = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-    fn = jax.jit(exported.call, in_shardings=one).lower(*leaves).compile(compiler_options=xla.compiler_options())
+    fn = xla.compile_lowered(jax.jit(exported.call, in_shardings=one).lower(*leaves))
     _save_executable(fn, xpath, leaves)
     return fn
 

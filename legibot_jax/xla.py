@@ -15,7 +15,8 @@ and the JAX rollout plan with the same rounding.
 * ``fast-compile`` (the default): :data:`FAST_COMPILE` on the CPU backend, XLA's defaults elsewhere;
 * ``default``: XLA's defaults everywhere.
 
-A jaxlib that does not know an option (it would refuse every program) gets XLA's defaults, with one warning.
+A jaxlib that does not know an option refuses the first compile with it; the package then compiles with XLA's
+defaults, with one warning (no probe compile: a process that loads a stored executable compiles nothing).
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ import os
 import warnings
 
 import jax
-import numpy as np
 
 from legibot_jax.errors import InputError
 
@@ -47,48 +47,87 @@ def mode() -> str:
     return m
 
 
-@functools.cache
-def _accepted(items: tuple) -> bool:
-    """Whether this jaxlib compiles a program with these options (a one-element program, once per process)."""
-    try:
-        jax.jit(lambda x: x + 1, compiler_options=dict(items)).lower(np.float32(0)).compile()
-    except Exception as e:  # noqa: BLE001 - an unknown option is an INVALID_ARGUMENT of the runtime
-        warnings.warn(f"{ENV}=fast-compile: this jaxlib refuses the compile options {dict(items)} ({e}); "
-                      f"the package compiles with XLA's defaults", RuntimeWarning, stacklevel=3)
-        return False
-    return True
+#: Set when this jaxlib has refused :data:`FAST_COMPILE` (an unknown option fails the compile, not the jit).
+_REFUSED: list = []
 
 
 def compiler_options() -> dict | None:
     """The compile options of the package's programs on the default backend: a dict, or None for XLA's defaults."""
-    if mode() == "default" or jax.default_backend() != "cpu":
+    if mode() == "default" or _REFUSED or jax.default_backend() != "cpu":
         return None
-    items = tuple(sorted(FAST_COMPILE.items()))
-    return dict(items) if _accepted(items) else None
+    return dict(FAST_COMPILE)
+
+
+def _refused(e: Exception, options: dict | None) -> bool:
+    """Whether ``e`` is this jaxlib refusing ``options``; if so, remember it and warn (once per process)."""
+    if not options or "No such compile option" not in str(e):
+        return False
+    if not _REFUSED:
+        warnings.warn(f"{ENV}=fast-compile: this jaxlib refuses the compile options {options} ({e}); the package "
+                      f"compiles with XLA's defaults", RuntimeWarning, stacklevel=3)
+    _REFUSED.append(options)
+    return True
+
+
+def compile_lowered(lowered):
+    """``lowered.compile()`` with the package's options (XLA's defaults where this jaxlib refuses them)."""
+    options = compiler_options()
+    try:
+        return lowered.compile(compiler_options=options)
+    except Exception as e:  # noqa: BLE001 - an unknown option is an INVALID_ARGUMENT of the runtime
+        if not _refused(e, options):
+            raise
+        return lowered.compile()
+
+
+try:  # whether no transformation is tracing: JAX refuses compile options on a jit nested inside another
+    from jax._src.core import trace_state_clean as _trace_state_clean
+except ImportError:  # pragma: no cover - another JAX: judge by the arguments
+    _trace_state_clean = None
+
+
+def _at_top_level(args, kwargs) -> bool:
+    """Whether a call with these arguments compiles a program of its own (no jit, vmap or grad is tracing it)."""
+    if _trace_state_clean is not None:
+        return _trace_state_clean()
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((args, kwargs)))
 
 
 class _Jit:
     """``jax.jit(fun, compiler_options=compiler_options(), **kw)``, built when first called or inspected.
 
-    Built lazily so that importing the package neither starts a JAX backend nor fixes the options before the
-    user has set ``LEGIBOT_JAX_XLA`` or the platform. Attributes (``trace``, ``lower``, ``_cache_size``, …) are
-    the jitted function's.
+    Called inside another transformation (a jit, vmap or grad tracing it), it is ``jax.jit(fun, **kw)``: the
+    enclosing program is compiled with its own options (JAX refuses them on a nested jit). Built lazily so that
+    importing the package neither starts a JAX backend nor fixes the options before the user has set
+    ``LEGIBOT_JAX_XLA`` or the platform. Attributes (``trace``, ``lower``, ``_cache_size``, …) are the top-level
+    jitted function's.
     """
 
     def __init__(self, fun, kw: dict):
-        self._fun, self._kw, self._jitted = fun, kw, None
+        self._fun, self._kw, self._jitted, self._nested, self._options = fun, kw, None, None, None
         functools.update_wrapper(self, fun)
 
     def _get(self):
         if self._jitted is None:
-            self._jitted = jax.jit(self._fun, compiler_options=compiler_options(), **self._kw)
+            self._options = compiler_options()
+            self._jitted = jax.jit(self._fun, compiler_options=self._options, **self._kw)
         return self._jitted
 
     def __call__(self, *args, **kwargs):
-        return self._get()(*args, **kwargs)
+        if _at_top_level(args, kwargs):
+            try:
+                return self._get()(*args, **kwargs)
+            except Exception as e:  # noqa: BLE001 - an unknown option is an INVALID_ARGUMENT of the runtime
+                if not _refused(e, self._options):
+                    raise
+                self._jitted, self._options = jax.jit(self._fun, **self._kw), None
+                return self._jitted(*args, **kwargs)
+        if self._nested is None:
+            self._nested = jax.jit(self._fun, **self._kw)
+        return self._nested(*args, **kwargs)
 
     def __getattr__(self, name):
-        if name.startswith("__") or name in ("_fun", "_kw", "_jitted"):
+        if name.startswith("__") or name in ("_fun", "_kw", "_jitted", "_nested", "_options"):
             raise AttributeError(name)
         return getattr(self._get(), name)
 
