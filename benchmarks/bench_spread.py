@@ -30,17 +30,11 @@ import tempfile
 
 import numpy as np
 
+from legibot_jax.evaluation.metrics import path_distance
+
 CODEGENS = {"default": "", "legacy": "--xla_cpu_use_fusion_emitters=false"}
 SHARED_GRID = {"head-turn": "restaurant-s1-target0", "crossing-pedestrian": "restaurant-s1-target0"}
 DEFAULT_SCENARIOS = "restaurant-s1-target0,restaurant-s2-target1,head-turn"
-
-
-def path_distance(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """Distance of every point ``(N, 2)`` to the polyline ``(M, 2)``: ``(N,)``."""
-    a, b = poly[:-1], poly[1:]
-    ab = b - a
-    u = np.clip(np.sum((p[:, None] - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-18), 0.0, 1.0)
-    return np.min(np.linalg.norm(a + u[..., None] * ab - p[:, None], axis=-1), axis=1)
 
 
 def _worker(names: list[str], offsets: list[float], out: str) -> None:

@@ -1,14 +1,14 @@
 """How the package's programs are compiled: one set of XLA compile options for every program that holds the planner.
 
 On XLA:CPU the package compiles with the legacy loop emitters (``xla_cpu_use_fusion_emitters = False``,
-:data:`FAST_COMPILE`), set per program (``jax.jit(..., compiler_options=...)``), never through ``XLA_FLAGS``, so other
-JAX code in the process keeps XLA's defaults. Measured on the project's 2-core CPU (README, "XLA:CPU options"): the
-planner's first plan compiles about a third faster (backend compile 5.8 → 4.0 s) and the warm replan takes about
-20 % longer (1.18 → 1.44 ms, well inside the replan period); batched closed-loop rollouts run at the same rate and
-compile faster. The two code generators round float32 kernels differently, and the closed loop amplifies that
-(README, "Single closed-loop runs are chaotic"): every program that plans (``optimize.plan_step``, its stored
-export in :mod:`legibot_jax.aot`, the rollouts, the batched planners) takes the same options, so the Python loop
-and the JAX rollout plan with the same rounding.
+:data:`FAST_COMPILE`), set per program (``jax.jit(..., compiler_options=...)``), never through ``XLA_FLAGS``, so
+other JAX code in the process keeps XLA's defaults. Measured on the project's 2-core CPU (README, "XLA:CPU
+options"): the planner's first plan compiles about a third faster (backend compile 7.8 → 5.4 s) and the warm
+replan takes 0.2–0.4 ms longer (well inside the replan period); batched closed-loop rollouts run at the same rate
+and compile faster. The two code generators round float32 kernels differently, and the closed loop amplifies
+that (README, "Single closed-loop runs are chaotic"): every program that plans (``optimize.plan_step``, its
+stored export in :mod:`legibot_jax.aot`, the rollouts, the batched planners) takes the same options, so the
+Python loop and the JAX rollout plan with the same rounding.
 
 ``LEGIBOT_JAX_XLA`` chooses, read when a program is first called:
 

@@ -34,6 +34,7 @@ def test_the_options_reach_the_compiler_and_a_jaxlib_that_refuses_them_gets_xla_
     """An option the compiler does not know fails the first compile of a program built by ``xla.jit`` (so the
     options are passed): the package then warns once and compiles that program, and every later one, with XLA's
     defaults. No probe compile: a process that loads a stored executable compiles nothing."""
+    monkeypatch.setenv(xla.ENV, "fast-compile")
     if jax.default_backend() != "cpu":  # the options apply to XLA:CPU only
         assert xla.compiler_options() is None
         return
@@ -51,6 +52,7 @@ def test_the_options_reach_the_compiler_and_a_jaxlib_that_refuses_them_gets_xla_
 
 
 def test_compile_lowered_passes_the_options(monkeypatch):
+    monkeypatch.setenv(xla.ENV, "fast-compile")
     if jax.default_backend() != "cpu":
         assert xla.compiler_options() is None
         return

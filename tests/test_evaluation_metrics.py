@@ -131,3 +131,14 @@ def test_min_clearance_is_the_loops_clearance_walkers_included():
     m = navigation_metrics(scn, traj)
     assert m["min_clearance"] == pytest.approx(loop.min()) and m["min_clearance"] < -0.5
     assert m["collision"] and m["min_person_distance"] == pytest.approx(m["min_clearance"], abs=1e-9)
+
+
+def test_path_distance_is_the_distance_to_the_nearest_segment():
+    from legibot_jax.evaluation.metrics import path_distance
+
+    poly = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
+    pts = np.array([[1.0, 0.0], [1.0, -0.5], [3.0, 1.0], [-1.0, 0.0], [2.5, 2.5], [2.0, 0.0]])
+    np.testing.assert_allclose(path_distance(pts, poly), [0.0, 0.5, 1.0, 1.0, np.hypot(0.5, 0.5), 0.0], atol=1e-12)
+    # a repeated vertex (a held sample) is a zero-length segment, not a division by zero
+    held = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0]])
+    np.testing.assert_allclose(path_distance(np.array([[0.0, 1.0], [0.5, 0.2]]), held), [1.0, 0.2], atol=1e-12)

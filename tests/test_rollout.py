@@ -22,6 +22,7 @@ import pytest
 import legibot_jax as lj
 from legibot_jax.errors import CapacityError, InputError
 from legibot_jax.evaluation import evaluate_run
+from legibot_jax.evaluation.metrics import path_distance
 from legibot_jax.control.kinematics import integrate_twist
 from legibot_jax.control.controller import clamp_twist, follow
 from legibot_jax.control.limits import RobotLimits
@@ -93,14 +94,6 @@ def _python_run(scn, **kw):
     return simulate(scn, "legible", deadline=math.inf, **kw)
 
 
-def _path_distance(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """Distance of every point ``(N, 2)`` to the polyline ``(M, 2)``: ``(N,)``."""
-    a, b = poly[:-1], poly[1:]
-    ab = b - a
-    u = np.clip(np.sum((p[:, None] - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-18), 0.0, 1.0)
-    return np.min(np.linalg.norm(a + u[..., None] * ab - p[:, None], axis=-1), axis=1)
-
-
 @pytest.mark.parametrize("name", NAMES)
 def test_rollout_matches_the_python_loop(setup, name):
     scns, cfgs, steps = setup
@@ -116,7 +109,7 @@ def test_rollout_matches_the_python_loop(setup, name):
     np.testing.assert_allclose(tj[:n, 0], py[:n, 0], atol=1e-4)
     bound = CHAOTIC.get(name, {})
     assert abs(len(tj) - len(py)) <= bound.get("rows", ROWS_TOL) * len(py), (len(tj), len(py))
-    path_dev = max(_path_distance(tj[:, 1:3], py[:, 1:3]).max(), _path_distance(py[:, 1:3], tj[:, 1:3]).max())
+    path_dev = max(path_distance(tj[:, 1:3], py[:, 1:3]).max(), path_distance(py[:, 1:3], tj[:, 1:3]).max())
     assert path_dev <= bound.get("path", PATH_BOUND), (name, float(path_dev))
     dev = np.hypot(*(tj[:n, 1:3] - py[:n, 1:3]).T)
     assert dev.max() <= bound.get("time", TIME_BOUND), (name, float(dev.max()), int(dev.argmax()))
@@ -362,7 +355,7 @@ def test_the_rollout_filters_every_command_as_the_loop_does(setup):
     # end each is within a few cm of the filter's 5 cm margin, and the two runs drive the same path
     for run_xy, t_end in ((tj[-1, 1:3], tj[-1, 0]), (filtered.trajectory[-1, 1:3], filtered.trajectory[-1, 0])):
         assert 0.0 <= clearance_at(scn, run_xy, t_end, observers=True) <= 0.15
-    assert _path_distance(tj[:, 1:3], filtered.trajectory[:, 1:3]).max() <= PATH_BOUND
+    assert path_distance(tj[:, 1:3], filtered.trajectory[:, 1:3]).max() <= PATH_BOUND
 
 
 def test_fewer_circle_slots_plan_the_same():

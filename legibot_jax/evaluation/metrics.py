@@ -175,6 +175,27 @@ def jerk_series(trajectory) -> np.ndarray:
     return np.hypot(j[:, 0], j[:, 1])
 
 
+def path_distance(points, polyline) -> np.ndarray:
+    r"""Distance of every point to a polyline: :math:`d_i = \min_k \lVert p_i - \Pi_{[a_k, b_k]}(p_i) \rVert`.
+
+    How far two runs' paths lie apart, whatever their timing: the largest :math:`d_i` of one run's samples
+    against the other run's path (and the other way round) is the path deviation of ``tests/test_rollout.py``
+    and ``benchmarks/bench_spread.py``.
+
+    Args:
+        points: ``(N, 2)`` positions, m.
+        polyline: ``(M, 2)`` vertices, M ≥ 2, m.
+
+    Returns:
+        ``(N,)`` distances, m.
+    """
+    p, poly = np.asarray(points, float), np.asarray(polyline, float)
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    u = np.clip(np.sum((p[:, None] - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-18), 0.0, 1.0)
+    return np.min(np.linalg.norm(a + u[..., None] * ab - p[:, None], axis=-1), axis=1)
+
+
 def navigation_metrics(scenario, trajectory, *, intimate: float = INTIMATE_DISTANCE,
                        personal: float = PERSONAL_DISTANCE, reversal_threshold: float = REVERSAL_THRESHOLD,
                        observer_radius: float = 0.3) -> dict:
