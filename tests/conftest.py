@@ -11,7 +11,33 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("LEGIBOT_JAX_CACHE", "off")
 
 import shutil
+import subprocess
+import sys
 import tempfile
+
+
+def _compile_as_the_package_does() -> None:
+    """The test processes compile everything as the package compiles its programs (:mod:`legibot_jax.xla`): with
+    ``XLA_FLAGS`` set to its options, the tests' own programs and eager operations take them too. Those are about
+    a third of CI's compile time (the full suite: 770 s with the flag against 1101 s without, 2026-12-25, before
+    the package set the options per program; 1064 s with the options per program only). Not with
+    ``LEGIBOT_JAX_XLA=default``, and not where this jaxlib does not know the flag (an unknown flag in
+    ``XLA_FLAGS`` aborts the process): a fresh interpreter tries it once, and xdist's workers inherit the result.
+    """
+    from legibot_jax import xla
+
+    if os.environ.get("LEGIBOT_TEST_XLA_FLAGS_TRIED") or xla.mode() == "default":
+        return
+    os.environ["LEGIBOT_TEST_XLA_FLAGS_TRIED"] = "1"
+    flags = " ".join(f"--{k}={str(v).lower()}" for k, v in xla.FAST_COMPILE.items())
+    env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {flags}".strip(), "JAX_PLATFORMS": "cpu"}
+    probe = subprocess.run([sys.executable, "-c", "import jax.numpy as jnp; jnp.zeros(1).block_until_ready()"],
+                           env=env, capture_output=True, timeout=120)
+    if probe.returncode == 0:
+        os.environ["XLA_FLAGS"] = env["XLA_FLAGS"]
+
+
+_compile_as_the_package_does()
 
 import jax
 import pytest
