@@ -18,9 +18,9 @@ import tempfile
 
 def _compile_as_the_package_does() -> None:
     """The test processes compile everything as the package compiles its programs (:mod:`legibot_jax.xla`): with
-    ``XLA_FLAGS`` set to its options, the tests' own programs and eager operations take them too. Those are about
-    a third of CI's compile time (the full suite: 770 s with the flag against 1101 s without, 2026-12-25, before
-    the package set the options per program; 1064 s with the options per program only). Not with
+    ``XLA_FLAGS`` set to its options, the tests' own programs and eager operations take them too (clean runs on
+    2026-12-25: 889 s with this against 1064 s with the package's per-program options alone; 770 s against 1101 s
+    before the package set them, one session earlier). Not with
     ``LEGIBOT_JAX_XLA=default``, and not where this jaxlib does not know the flag (an unknown flag in
     ``XLA_FLAGS`` aborts the process): a fresh interpreter tries it once, and xdist's workers inherit the result.
     """
