@@ -61,11 +61,19 @@ L_SOFT_TOL = 0.02
 #: arrival moves with the observer's turn (0.55 m, 0.57 m, 12.2 % in rows, 7.9 % in length, L_soft 0.0145).
 #: toy-two-goals cannot agree: `simulate` against itself started ±1 µm away drives 24 cm and 70 cm off its own run
 #: and arrives at tick 693 or 1006 instead of 689 (planner b0ba29a). What is reproducible there, and tested: the
-#: same arrival and L_hard, L_soft within 0.03, the first two plans; its path, lag and ticks get wide bounds
-#: (measured 39 cm, 63 cm, 645 against 689 rows).
-CHAOTIC = {"toy-two-goals": {"path": 1.0, "time": 2.0, "rows": 0.5, "L_soft": 0.03},
+#: same arrival and L_hard, the first two plans; its path, lag, ticks and L_soft get wide bounds (measured 39 cm,
+#: 63 cm, 645 against 689 rows; 641–771 rows and L_soft 0.776–0.818 over twelve runs on 2026-12-25).
+#: The other nine (``LEGIBOT_ROLLOUT_SCENARIOS=all``; measured the same way, README): fig6-head-110's L_hard is 0.00
+#: or 0.18 (one partial's reading flips) and its arrival moves by 28.6 %; toy-two-goals's L_soft by 0.043.
+CHAOTIC = {"toy-two-goals": {"path": 1.0, "time": 2.0, "rows": 0.5, "L_soft": 0.06},
            "restaurant-s1-target0": {"path": 0.9, "time": 1.5, "rows": 0.13},
-           "head-turn": {"path": 0.75, "time": 0.8, "rows": 0.16, "length": 0.10}}
+           "head-turn": {"path": 0.75, "time": 0.8, "rows": 0.16, "length": 0.10},
+           "crossing-pedestrian": {"path": 0.75, "time": 0.8},
+           "fig1-two-goals": {"rows": 0.2, "L_soft": 0.03},
+           "fig6-head-110": {"path": 0.45, "rows": 0.38, "length": 0.08, "L_soft": 0.03, "L_hard": 0.2},
+           "fig6-head-90": {"path": 0.4},
+           "restaurant-s1-target1": {"path": 0.75, "time": 0.8, "length": 0.07},
+           "restaurant-s2-target0": {"time": 1.0}}
 NAMES = ALL if os.environ.get("LEGIBOT_ROLLOUT_SCENARIOS") == "all" else CI_SET
 
 
@@ -122,7 +130,7 @@ def test_rollout_matches_the_python_loop(setup, name):
     assert abs(int(res.safety_interventions) - run.safety_interventions) <= 3
     assert float(res.path_length) == pytest.approx(run.path_length, rel=bound.get("length", LENGTH_TOL))
     ev_j, ev_p = evaluate_run(scn, tj), evaluate_run(scn, py)
-    assert abs(ev_j["L_hard"] - ev_p["L_hard"]) <= 0.01, (ev_j["L_hard"], ev_p["L_hard"])
+    assert abs(ev_j["L_hard"] - ev_p["L_hard"]) <= bound.get("L_hard", 0.01), (ev_j["L_hard"], ev_p["L_hard"])
     assert abs(ev_j["L_soft"] - ev_p["L_soft"]) <= bound.get("L_soft", L_SOFT_TOL), (ev_j["L_soft"], ev_p["L_soft"])
     # the in-JAX observer is the evaluator's
     L_hard, L_soft = legibility(rs, res)
