@@ -4,8 +4,8 @@
 
 For every scenario it runs the JAX rollout and the Python loop (``simulate(scn, "legible", deadline=inf)``, as
 ``legibot simulate``) from the robot's start moved by each offset along x, once per XLA:CPU code generator: the
-default, and the legacy emitters (``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false``, which changes only how float32
-kernels round), each in a fresh process. So every scenario has ``2 × offsets × codegens`` runs (12 by default),
+defaults (``LEGIBOT_JAX_XLA=default``), and the legacy emitters (the package's default, which changes only how
+float32 kernels round), each in a fresh process. So every scenario has ``2 × offsets × codegens`` runs (12 by default),
 which differ by nothing a user would call a change. The table gives their ranges (rows, path length, L_soft,
 L_hard) and the worst pair among them: the largest distance of a sample of one run from the other's path, the
 largest distance between same-time samples, and the relative difference in rows. A test that compares two of
@@ -32,7 +32,11 @@ import numpy as np
 
 from legibot_jax.evaluation.metrics import path_distance
 
-CODEGENS = {"default": "", "legacy": "--xla_cpu_use_fusion_emitters=false"}
+#: The environment of each code generator's worker. The package compiles with the legacy emitters unless
+#: ``LEGIBOT_JAX_XLA=default`` (:mod:`legibot_jax.xla`), so "default" must say so; "legacy" also sets the flag
+#: process-wide, as the test processes do (``tests/conftest.py``).
+CODEGENS = {"default": {"LEGIBOT_JAX_XLA": "default"},
+            "legacy": {"LEGIBOT_JAX_XLA": "fast-compile", "XLA_FLAGS": "--xla_cpu_use_fusion_emitters=false"}}
 SHARED_GRID = {"head-turn": "restaurant-s1-target0", "crossing-pedestrian": "restaurant-s1-target0"}
 DEFAULT_SCENARIOS = "restaurant-s1-target0,restaurant-s2-target1,head-turn"
 
@@ -122,8 +126,9 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for cg in codegens:
             out = os.path.join(tmp, f"{cg}.json")
-            env = {**os.environ, "LEGIBOT_JAX_CACHE": "off",
-                   "XLA_FLAGS": " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), CODEGENS[cg]) if f)}
+            over = CODEGENS[cg]
+            env = {**os.environ, "LEGIBOT_JAX_CACHE": "off", "LEGIBOT_JAX_XLA": over["LEGIBOT_JAX_XLA"],
+                   "XLA_FLAGS": " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), over.get("XLA_FLAGS", "")) if f)}
             subprocess.run([sys.executable, __file__, "--worker", out, "--scenarios", ",".join(names),
                             "--offsets", ",".join(map(repr, offsets))], env=env, check=True)
             with open(out) as f:
