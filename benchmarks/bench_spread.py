@@ -30,13 +30,15 @@ import tempfile
 
 import numpy as np
 
+from legibot_jax import xla
 from legibot_jax.evaluation.metrics import path_distance
 
 #: The environment of each code generator's worker. The package compiles with the legacy emitters unless
 #: ``LEGIBOT_JAX_XLA=default`` (:mod:`legibot_jax.xla`), so "default" must say so; "legacy" also sets the flag
 #: process-wide, as the test processes do (``tests/conftest.py``).
 CODEGENS = {"default": {"LEGIBOT_JAX_XLA": "default"},
-            "legacy": {"LEGIBOT_JAX_XLA": "fast-compile", "XLA_FLAGS": "--xla_cpu_use_fusion_emitters=false"}}
+            "legacy": {"LEGIBOT_JAX_XLA": "fast-compile",
+                       "XLA_FLAGS": " ".join(f"--{k}={str(v).lower()}" for k, v in xla.FAST_COMPILE.items())}}
 SHARED_GRID = {"head-turn": "restaurant-s1-target0", "crossing-pedestrian": "restaurant-s1-target0"}
 DEFAULT_SCENARIOS = "restaurant-s1-target0,restaurant-s2-target1,head-turn"
 

@@ -19,8 +19,8 @@ at once, with no lowering and no compile-cache lookup (together ≈ 0.7 s of a s
 Executables are compiled for the host CPU, so ``<machine>`` digests what one depends on beyond the program:
 the CPU's model and feature flags, ``XLA_FLAGS``, the package's compile options (:mod:`legibot_jax.xla`), the
 device kind and count. A missing or unreadable one is compiled (a persistent-cache hit when the cache is on) and
-written again. Like JAX's own cache, these files
-are loaded with :mod:`pickle`: keep the folder as private as the cache.
+written again. Like JAX's own cache, these files are loaded with :mod:`pickle`: keep the folder as private as the
+cache.
 
 The exported programs live in ``aot/`` inside JAX's persistent compilation cache folder
 (``jax_compilation_cache_dir``, set by :func:`legibot_jax.cli.enable_compilation_cache`) whenever that cache
