@@ -405,45 +405,49 @@ def _adam_lanes(f, x0: jax.Array, aux, config: PlannerConfig, iters, learning_ra
     b = x0.shape[0]
     opt = optax.scale_by_adam()
     precond = smoothing_preconditioner(x0.shape[1])
-    grad = jax.vmap(jax.grad(f), in_axes=(0, None if aux is None else 0))
-    value = jax.vmap(f, in_axes=(0, None if aux is None else 0))
+    value_and_grad = jax.vmap(jax.value_and_grad(f), in_axes=(0, None if aux is None else 0))
 
-    def body_of(a):  # the loop closes over the lanes' aux (a loop-carried aux would change the program)
+    def body_of(a, last):
+        """Trips ``i < last`` update every lane; trip ``last`` only evaluates f, so the loop carries f at its final
+        iterate from the same ``value_and_grad`` and the program holds no separate forward pass of f. The loop
+        closes over the lanes' aux (a loop-carried aux would change the program)."""
         def body(i, c):
-            x, s, step = c
+            x, s, step, _ = c
             n_lanes = x.shape[0]
-            u, s_new = opt.update(jnp.einsum("ij,bjd->bid", precond, grad(x, a)), s, x)
-            u = -(lr0 * 0.05 ** (i.astype(jnp.float32) / iters.astype(jnp.float32))) * u
+            fx, g = value_and_grad(x, a)
+            u, s_new = opt.update(jnp.einsum("ij,bjd->bid", precond, g), s, x)
+            frac = i.astype(jnp.float32) / jnp.maximum(iters, 1).astype(jnp.float32)
+            u = -(lr0 * 0.05 ** frac) * u
             x_new = x + u
             step_new = jnp.max(jnp.abs(u), axis=(1, 2))
-            live = jnp.isfinite(step_new) & jnp.all(jnp.isfinite(x_new), axis=(1, 2))  # a non-finite lane stops
+            # a non-finite lane stops; nothing moves on the value-only trip
+            live = (i < last) & jnp.isfinite(step_new) & jnp.all(jnp.isfinite(x_new), axis=(1, 2))
             live_only = lambda new, old: (jnp.where(live.reshape((n_lanes,) + (1,) * (new.ndim - 1)), new, old)
                                           if new.ndim else new)
             s_new = jax.tree_util.tree_map(lambda n_, o_: live_only(n_, o_) if n_.ndim and n_.shape[0] == n_lanes
-                                           else n_, s_new, s)
-            return live_only(x_new, x), s_new, jnp.where(live, step_new, step)
+                                           else jnp.where(i < last, n_, o_), s_new, s)  # Adam's shared count
+            return live_only(x_new, x), s_new, jnp.where(live, step_new, step), fx
         return body
 
-    carry = (x0, opt.init(x0), jnp.full((b,), 1e9, jnp.float32))
+    carry = (x0, opt.init(x0), jnp.full((b,), 1e9, jnp.float32), jnp.full((b,), jnp.inf, jnp.float32))
     if not keep or keep >= b:  # no pruning (keep None or 0, or every lane kept)
-        x, _, step = jax.lax.fori_loop(0, iters, body_of(aux), carry)
+        x, _, step, fx = jax.lax.fori_loop(0, iters + 1, body_of(aux, iters), carry)
         lane_iters = jnp.broadcast_to(iters, (b,))
     else:
         # Successive pruning: every lane runs the first ceil(prune_at · iters) iterations, then only the
         # `keep` lanes with the lowest f (the protected lane first) run the rest; the others stop there.
         k = prune_iteration(config, iters) if keep_after is None else jnp.minimum(jnp.asarray(keep_after, jnp.int32),
                                                                                    iters)
-        x1, s1, step1 = jax.lax.fori_loop(0, k, body_of(aux), carry)
-        f1 = value(x1, aux)
+        x1, s1, step1, f1 = jax.lax.fori_loop(0, k + 1, body_of(aux, k), carry)
         score = jnp.where(jnp.isfinite(f1), f1, jnp.inf)
         if protect is not None:
             score = jnp.where(jnp.arange(b) == protect, -jnp.inf, score)
         _, idx = jax.lax.top_k(-score, keep)
         take = lambda t: jax.tree_util.tree_map(lambda v: v[idx] if v.ndim and v.shape[0] == b else v, t)
-        x2, _, step2 = jax.lax.fori_loop(k, iters, body_of(take(aux)), (x1[idx], take(s1), step1[idx]))
-        x, step = x1.at[idx].set(x2), step1.at[idx].set(step2)
+        x2, _, step2, f2 = jax.lax.fori_loop(k, iters + 1, body_of(take(aux), iters),
+                                             (x1[idx], take(s1), step1[idx], f1[idx]))
+        x, step, fx = x1.at[idx].set(x2), step1.at[idx].set(step2), f1.at[idx].set(f2)
         lane_iters = jnp.full((b,), k, jnp.int32).at[idx].set(iters)
-    fx = value(x, aux)
     ok = jnp.all(jnp.isfinite(x), axis=(1, 2)) & jnp.isfinite(fx)
     status = jnp.where(~ok, Status.NONFINITE_FALLBACK,
                        jnp.where(step <= config.tol, Status.CONVERGED, Status.MAX_ITERATIONS)).astype(jnp.int32)
@@ -652,6 +656,55 @@ def reseed_duplicates(lanes: jax.Array, fresh: jax.Array, keep: jax.Array) -> ja
     return jnp.where(dup[:, None, None], fresh, lanes)
 
 
+#: A robot slower than this, m/s, farther than ``arrive_distance + STALL_DISTANCE`` from G*, has stalled.
+STALL_SPEED = 0.1
+#: m; see :data:`STALL_SPEED`.
+STALL_DISTANCE = 0.1
+#: A plan whose first step is slower than this, m/s, stands still (:func:`stall_exit`). A cold plan from rest
+#: starts at 0.20–0.39 m/s on the twelve built-in scenarios and ten random restaurants (first step 0.080–0.158 m
+#: over Δt = 0.4 s).
+STILL_SPEED = 0.05
+
+
+def stalled(scene: Scene) -> jax.Array:
+    r"""Whether the robot has stalled short of its goal: :math:`\lVert v\rVert <` ``STALL_SPEED`` and
+    :math:`d(x, G^*) > d_{arrive} +` ``STALL_DISTANCE``.
+
+    A warm replan only tracks the local optimum of each lane. Where they all lead into a dead end (a gap
+    between tables that the clearance closes near the goal), the robot slows to a halt; :func:`plan_step`
+    then replans cold, from fresh starts with the full iteration counts, once per replan until it moves.
+
+    Returns:
+        ``()`` bool.
+    """
+    far = safe_norm(scene.robot_xy - scene.goals[scene.target]) > scene.arrive_distance + STALL_DISTANCE
+    return (safe_norm(scene.robot_vel) < STALL_SPEED) & far
+
+
+def stall_exit(scene: Scene, path: jax.Array, config: PlannerConfig) -> jax.Array:
+    r"""Whether a stalled robot's legible plan stands still: :func:`stalled` and
+    :math:`\lVert \xi_1 - \xi_0\rVert <` ``STILL_SPEED`` · Δt.
+
+    In a tight gap C_LA's optimum can stand still, from a cold start as from a warm one: on random-s1000-008
+    the robot came to rest 0.14 m from a table, where C_Sim's pull on the first waypoint (+17.9, +9.8) balanced
+    those of the limits (−13.9, −10.7) and the obstacle term (−9.2, +3.8), the first step was under 0.1 mm, and
+    the robot stayed until its timeout (from 2 of 14 starts 1 µm–2 mm apart, before 2026-12-25). Then
+    :func:`optimize_legible` returns the expected path to G* (ξ̃^{G*}, C_Task's optimum) instead, with status
+    ``Status.STALL_EXIT``, and puts it in the chosen lane for the next warm replan; once the robot moves faster
+    than ``STALL_SPEED`` the legible plans resume. A robot's first plan, from rest, is not affected where its
+    cold plan starts moving (every built-in scenario's does, at 0.20–0.39 m/s).
+
+    Args:
+        scene: Scene.
+        path: ``(w+1, 2)`` the chosen legible path.
+        config: Static config (``dt``).
+
+    Returns:
+        ``()`` bool.
+    """
+    return stalled(scene) & (safe_norm(path[1] - path[0]) < STILL_SPEED * config.dt)
+
+
 def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config: PlannerConfig,
                      warm_path: jax.Array | None = None, iters=None, *, warm_lanes: jax.Array | None = None,
                      warm_lane: jax.Array | None = None, learning_rate=None, prune_after=None) -> Plan:
@@ -718,32 +771,21 @@ def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config
     path = paths[best]
     status = jnp.where(jnp.any(finite), sts[best], Status.NONFINITE_FALLBACK).astype(jnp.int32)
     path = jnp.where(jnp.any(finite), path, starts[0])
+    # A stalled robot whose plan stands still follows the expected path to G* instead (stall_exit)
+    task_path = expected[scene.target]
+    exit_ = stall_exit(scene, path, config) & jnp.all(jnp.isfinite(task_path))
+    path = jnp.where(exit_, task_path, path)
+    status = jnp.where(exit_, Status.STALL_EXIT, status).astype(jnp.int32)
     report = costs.breakdown(path, scene, weights, ctx, config, exact=True)
     report["min_clearance"] = costs.min_clearance(path, scene, config)
     lanes = jnp.where(finite[:, None, None], paths, starts)[:n_lanes]
+    # the next warm replan goes on from the path the robot follows, in the chosen lane
+    lane = jnp.minimum(best, n_lanes - 1)  # best = n_lanes is the extra warm_path lane, which is no candidate
+    lanes = lanes.at[lane].set(jnp.where(exit_ & (best < n_lanes), task_path, lanes[lane]))
     return Plan(path=path, expected_paths=expected, costs=report, status=status,
                 iterations=its[best], start=best.astype(jnp.int32), candidates=lanes)
 
 
-#: A robot slower than this, m/s, farther than ``arrive_distance + STALL_DISTANCE`` from G*, has stalled.
-STALL_SPEED = 0.1
-#: m; see :data:`STALL_SPEED`.
-STALL_DISTANCE = 0.1
-
-
-def stalled(scene: Scene) -> jax.Array:
-    r"""Whether the robot has stalled short of its goal: :math:`\lVert v\rVert <` ``STALL_SPEED`` and
-    :math:`d(x, G^*) > d_{arrive} +` ``STALL_DISTANCE``.
-
-    A warm replan only tracks the local optimum of each lane. Where they all lead into a dead end (a gap
-    between tables that the clearance closes near the goal), the robot slows to a halt; :func:`plan_step`
-    then replans cold, from fresh starts with the full iteration counts, once per replan until it moves.
-
-    Returns:
-        ``()`` bool.
-    """
-    far = safe_norm(scene.robot_xy - scene.goals[scene.target]) > scene.arrive_distance + STALL_DISTANCE
-    return (safe_norm(scene.robot_vel) < STALL_SPEED) & far
 
 
 @xla.jit(static_argnames=("config",))

@@ -20,10 +20,14 @@ class Status(enum.IntEnum):
     CONVERGED = 0  #: the update norm fell below ``PlannerConfig.tol``
     MAX_ITERATIONS = 1  #: the iteration cap was reached first (the plan is still usable)
     NONFINITE_FALLBACK = 2  #: the optimiser produced a non-finite value; the initial path is returned
+    #: the robot had stalled and the legible plan stood still: the plan is the expected path to G*
+    #: (:func:`legibot_jax.optimize.stall_exit`; usable, followed like any plan)
+    STALL_EXIT = 3
 
     @property
     def label(self) -> str:
-        """The name the JSON outputs use: ``"converged"``, ``"max_iterations"``, ``"nonfinite_fallback"``."""
+        """The name the JSON outputs use: ``"converged"``, ``"max_iterations"``, ``"nonfinite_fallback"``,
+        ``"stall_exit"``."""
         return self.name.lower()
 
 

@@ -8,6 +8,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 
 import legibot_jax as lj
@@ -249,6 +250,37 @@ def test_lane_pruning_runs_the_best_lanes_and_the_protected_one_to_the_end():
     assert np.asarray(its_none).tolist() == [40, 40, 10, 10, 10]  # no protected lane: the two lowest
 
 
+def test_adam_lanes_returns_f_at_its_returned_iterate_and_takes_n_adam_steps():
+    """optimize._adam_lanes carries f from the loop's own value_and_grad: its last trip only evaluates, so the
+    returned f is f at the returned iterate (kept and pruned lanes alike, and the start with 0 iterations), and N
+    iterations are N of optax's Adam steps on the preconditioned gradient, no more."""
+    from legibot_jax.optimize import _adam_lanes, smoothing_preconditioner
+
+    cfg = lj.PlannerConfig(prune_at=0.25, tol=1e-12)
+    centre = jnp.array([0.0, 1.0, 2.0, 3.0, 4.0], jnp.float32)
+
+    def f(x, c):  # not quadratic: the value moves with every step
+        return jnp.sum((x - c) ** 2 * (1.0 + 0.1 * x ** 2)) + 10.0 * c
+
+    x0 = jnp.linspace(-1.0, 1.0, 5 * 6 * 2, dtype=jnp.float32).reshape(5, 6, 2)
+    f_lanes = jax.vmap(f)
+    for keep in (None, 2):
+        x, its, _, fx = _adam_lanes(f, x0, centre, cfg, 40, 0.1, keep=keep, protect=jnp.int32(4))
+        np.testing.assert_allclose(np.asarray(fx), np.asarray(f_lanes(x, centre)), rtol=1e-5)
+        assert not np.allclose(np.asarray(fx), np.asarray(f_lanes(x0, centre)))
+    opt, precond = optax.scale_by_adam(), smoothing_preconditioner(6)
+    ref, state = x0[1], opt.init(x0[1])
+    for i in range(40):
+        u, state = opt.update(precond @ jax.grad(f)(ref, centre[1]), state, ref)
+        ref = ref - 0.1 * 0.05 ** (i / 40) * u
+    full = _adam_lanes(f, x0, centre, cfg, 40, 0.1)[0]
+    np.testing.assert_allclose(np.asarray(full)[1], np.asarray(ref), rtol=1e-5, atol=1e-6)
+    x, its, st, fx = _adam_lanes(f, x0, centre, cfg, 0, 0.1)
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(x0))
+    np.testing.assert_allclose(np.asarray(fx), np.asarray(f_lanes(x0, centre)), rtol=1e-6)
+    assert np.asarray(its).tolist() == [0] * 5
+
+
 def test_a_pruned_cold_plan_is_the_unpruned_plan_when_its_start_is_kept():
     """prune_keep = 2: the winning lane ran the full count with the unpruned iterates, so the plan is the same
     path bit for bit (fig5: the start that passes the obstacle on the far side wins in both); warm replans
@@ -292,3 +324,35 @@ def test_a_stalled_robot_gets_a_cold_replan():
     assert not bool(stalled(arrived))  # at rest inside the arrival radius: done, not stalled
     moving = scn.scene._replace(robot_vel=jnp.array([0.3, 0.0]))
     assert not bool(stalled(moving))
+
+
+def test_a_stalled_robot_whose_legible_plan_stands_still_follows_the_task_path():
+    """optimize.stall_exit: stalled, and the chosen legible path's first step slower than STILL_SPEED, the plan is
+    the expected path to G* (and the chosen lane holds it for the next warm replan); a moving robot, or a plan
+    that moves, keeps the legible path. The standing plan is forced: every lane starts on the robot and runs
+    no iterations."""
+    from legibot_jax.optimize import (STILL_SPEED, optimize_legible, predict_expected_paths, stall_exit, stalled)
+
+    scn = lj.load_scenario("fig1-two-goals")
+    cfg = scn.config
+    at_rest, w = scn.scene, scn.weights
+    moving = at_rest._replace(robot_vel=jnp.array([0.3, 0.0]))
+    expected, _ = predict_expected_paths(at_rest, w, cfg)
+    task = np.asarray(expected[at_rest.target])
+    assert np.hypot(*(task[1] - task[0])) > STILL_SPEED * cfg.dt  # the task path moves
+    standing = jnp.broadcast_to(at_rest.robot_xy, (cfg.n_starts, cfg.horizon + 1, 2))
+    solve = jax.jit(lambda sc, lanes: optimize_legible(sc, w, expected, cfg, iters=0, warm_lanes=lanes,
+                                                       warm_lane=jnp.int32(-1)))
+    got = solve(at_rest, standing)
+    assert bool(stalled(at_rest)) and bool(stall_exit(at_rest, standing[0], cfg))
+    np.testing.assert_array_equal(np.asarray(got.path), task)
+    assert int(got.status) == lj.Status.STALL_EXIT and lj.Status(int(got.status)).label == "stall_exit"
+    np.testing.assert_array_equal(np.asarray(got.candidates)[int(got.start)], task)
+    assert float(got.costs["total"]) > 0 and np.isfinite(float(got.costs["total"]))  # the path it returns
+    kept = solve(moving, standing)  # not stalled: the legible path, standing or not
+    assert not bool(stall_exit(moving, standing[0], cfg))
+    np.testing.assert_array_equal(np.asarray(kept.path), np.asarray(standing[0]))
+    assert int(kept.status) != lj.Status.STALL_EXIT
+    lanes = jnp.asarray(np.broadcast_to(task, standing.shape).copy())  # a plan that moves is kept
+    assert not bool(stall_exit(at_rest, lanes[0], cfg))
+    np.testing.assert_allclose(np.asarray(solve(at_rest, lanes).path), task)

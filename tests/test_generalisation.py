@@ -341,6 +341,20 @@ def test_default_beats_the_baseline_closed_loop_on_a_fixed_random_set_under_both
         assert leg.mean() > base.mean() + 0.03, (m, leg, base)  # and more legible on the set
 
 
+def test_a_robot_that_comes_to_rest_beside_a_table_gets_out_and_arrives():
+    """random-s1000-008 from its own start: the robot comes to rest in the gap beside its third table, where
+    C_LA's optimum, cold or warm, stands still (its way on first heads toward the other diner's table). Before
+    optimize.stall_exit it stood there until its timeout (from 2 of 14 starts 1 µm–2 mm apart, this one among
+    them); now it follows the expected path to G* until it moves, and arrives."""
+    from legibot_jax.sim import simulate
+
+    scn = random_restaurant(1000, 8)
+    scn = dataclasses.replace(scn, planner={**scn.planner, "grid_shape": (401, 401)})  # the compile above
+    run = simulate(scn, "legible", deadline=float("inf"))
+    assert run.reached and run.stop_reason == "arrived" and run.collisions == 0
+    assert run.path_length < 1.3 * simulate(scn, "baseline", deadline=float("inf")).path_length
+
+
 def test_closed_loop_planner_sees_every_seated_diner_only_with_observers_all():
     """The stack's /observer carries O* only; with observers = "all" the planner node also takes every other
     seated person on /humans (their head heading, O*'s FOV) as an observer, and never drops one."""
