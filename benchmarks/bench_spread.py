@@ -7,9 +7,10 @@ For every scenario it runs the JAX rollout and the Python loop (``simulate(scn, 
 defaults (``LEGIBOT_JAX_XLA=default``), and the legacy emitters (the package's default, which changes only how
 float32 kernels round), each in a fresh process. So every scenario has ``2 × offsets × codegens`` runs (12 by default),
 which differ by nothing a user would call a change. The table gives their ranges (rows, path length, L_soft,
-L_hard) and the worst pair among them: the largest distance of a sample of one run from the other's path, the
-largest distance between same-time samples, and the relative difference in rows. A test that compares two of
-these runs can only hold if its bound covers the worst pair.
+L_hard, the safety filter's interventions) and the worst pair among them: the largest distance of a sample of
+one run from the other's path, the largest distance between same-time samples, and the relative difference in
+rows. A test that compares two of these runs can only hold if its bound covers the worst pair
+(``tests/test_rollout.py``'s ``SPREAD``).
 
 head-turn and crossing-pedestrian are planned on restaurant-s1-target0's grid shape, as in the test (which shares
 that compiled planner). Not a test, and no timing: the figures go in the README ("Equivalence with the Python
@@ -44,7 +45,9 @@ DEFAULT_SCENARIOS = "restaurant-s1-target0,restaurant-s2-target1,head-turn"
 
 
 def _worker(names: list[str], offsets: list[float], out: str) -> None:
-    """This process's runs: ``{scenario: [{"engine", "offset", "xy", "L_soft", "L_hard"}, …]}`` as JSON."""
+    """This process's runs: ``{scenario: [{"engine", "offset", "xy", "L_soft", "L_hard", "interventions"}, …]}``
+    as JSON (``interventions``: the safety filter's, :attr:`~legibot_jax.stack.loop.RunResult.safety_interventions`).
+    """
     import jax
 
     import legibot_jax as lj
@@ -67,12 +70,14 @@ def _worker(names: list[str], offsets: list[float], out: str) -> None:
             scn = dataclasses.replace(scn, robot=dataclasses.replace(
                 scn.robot, xy=np.asarray(scn.robot.xy, float) + [dx, 0.0]))
             cfg = RolloutConfig(scn.config, record_plans=True)
-            tj = trajectory(jax.device_get(rollout(rollout_scene(scn, cfg), scn.weights, cfg, steps)))
-            py = simulate(scn, "legible", deadline=math.inf).trajectory
-            for engine, t in (("jax", tj), ("python", py)):
+            res = jax.device_get(rollout(rollout_scene(scn, cfg), scn.weights, cfg, steps))
+            run = simulate(scn, "legible", deadline=math.inf)
+            for engine, t, acts in (("jax", trajectory(res), int(res.safety_interventions)),
+                                    ("python", run.trajectory, run.safety_interventions)):
                 ev = evaluate_run(scn, t)
                 runs.setdefault(name, []).append({"engine": engine, "offset": dx, "xy": t[:, 1:3].tolist(),
-                                                  "L_soft": ev["L_soft"], "L_hard": ev["L_hard"]})
+                                                  "L_soft": ev["L_soft"], "L_hard": ev["L_hard"],
+                                                  "interventions": acts})
     with open(out, "w") as f:
         json.dump(runs, f)
 
@@ -91,12 +96,13 @@ def spread_rows(runs: dict[str, list]) -> list[dict]:
             same_time = max(same_time, np.hypot(*(p[:n] - q[:n]).T).max())
             rel_rows = max(rel_rows, abs(len(p) - len(q)) / min(len(p), len(q)))
         soft, hard = [r["L_soft"] for r in rs], [r["L_hard"] for r in rs]
+        acts = [r["interventions"] for r in rs]
         rows.append({"scenario": name, "runs": len(rs), "rows": f"{min(n_rows)}–{max(n_rows)}",
                      "path length, m": f"{min(length):.2f}–{max(length):.2f}",
                      "L_soft": f"{min(soft):.4f}–{max(soft):.4f}", "L_hard": f"{min(hard):.2f}–{max(hard):.2f}",
                      "worst pair: path, m": f"{path:.2f}", "same time, m": f"{same_time:.2f}",
                      "rows, %": f"{100 * rel_rows:.1f}", "length, %": f"{100 * (max(length) / min(length) - 1):.1f}",
-                     "L_soft Δ": f"{max(soft) - min(soft):.4f}"})
+                     "L_soft Δ": f"{max(soft) - min(soft):.4f}", "safety interventions": f"{min(acts)}–{max(acts)}"})
     return rows
 
 

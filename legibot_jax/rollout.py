@@ -783,8 +783,10 @@ def _run(rs: RolloutScene, weights: Weights, config: RolloutConfig, steps: int) 
     traj = jnp.where((idx < n)[:, None], c.traj, c.traj[n - 1])
     step_len = jnp.sqrt(jnp.sum(jnp.diff(traj[:, 1:3], axis=0) ** 2, axis=-1) + 1e-18) - 1e-9
     length = jnp.sum(jnp.where(idx[1:] < n, step_len, 0.0))
+    # a scene without a map reads the placeholder grid's NO_MAP: the run's clearance is inf then, as run.json's
+    min_clear = jnp.where(c.min_clear >= 0.5 * NO_MAP, jnp.inf, c.min_clear)
     return RolloutResult(trajectory=traj, n_rows=n.astype(jnp.int32), arrived=c.arrived, time=traj[n - 1, 0],
-                         min_clearance=c.min_clear, collisions=c.collisions, path_length=length,
+                         min_clearance=min_clear, collisions=c.collisions, path_length=length,
                          replans=c.replans, failed_plans=c.failed, safety_interventions=c.interventions,
                          plans=c.plans, plan_starts=c.plan_starts, plan_iterations=c.plan_iterations,
                          plan_expected=c.plan_expected, plan_status=c.plan_status, commands=c.commands)

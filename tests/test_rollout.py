@@ -47,33 +47,42 @@ CI_SET = ["restaurant-s1-target0", "restaurant-s2-target1", "head-turn"]  # one 
 SAME_PLANS, PLAN_TOL = 2, 1e-3
 #: ... and beyond those, bounds that cover how far the loop moves on its own. ``benchmarks/bench_spread.py`` runs
 #: both loops from the start moved 0 / ±1 µm, under XLA's default and legacy CPU code generators (12 runs per
-#: scenario that differ by nothing a user would call a change; README, "Equivalence with the Python loop"); the
-#: bounds are about 1.3 × its worst pair (2026-12-25, belief default). PATH_BOUND: every sample of each run within
-#: this of the other run's path (restaurant-s2-target1: 0.16 m); TIME_BOUND: same-time samples (0.35 m); ROWS_TOL:
-#: arrival ticks, relative (8.6 %); LENGTH_TOL: path length, relative (1.5 %); L_SOFT_TOL (0.014).
-PATH_BOUND = 0.25
-TIME_BOUND = 0.50
-ROWS_TOL = 0.12
-LENGTH_TOL = 0.05
-L_SOFT_TOL = 0.02
-#: Scenarios whose spread is wider get their own bounds. restaurant-s1-target0 passes a chaotic stretch three
-#: quarters of the way (worst pair 0.68 m on the path, 1.13 m at the same time, 9.9 % in rows); head-turn's
-#: arrival moves with the observer's turn (0.55 m, 0.57 m, 12.2 % in rows, 7.9 % in length, L_soft 0.0145).
-#: toy-two-goals cannot agree: `simulate` against itself started ±1 µm away drives 24 cm and 70 cm off its own run
-#: and arrives at tick 693 or 1006 instead of 689 (planner b0ba29a). What is reproducible there, and tested: the
-#: same arrival and L_hard, the first two plans; its path, lag, ticks and L_soft get wide bounds (measured 39 cm,
-#: 63 cm, 645 against 689 rows; 641–771 rows and L_soft 0.776–0.818 over twelve runs on 2026-12-25).
-#: The other nine (``LEGIBOT_ROLLOUT_SCENARIOS=all``; measured the same way, README): fig6-head-110's L_hard is 0.00
-#: or 0.18 (one partial's reading flips) and its arrival moves by 28.6 %; toy-two-goals's L_soft by 0.043.
-CHAOTIC = {"toy-two-goals": {"path": 1.0, "time": 2.0, "rows": 0.5, "L_soft": 0.06},
-           "restaurant-s1-target0": {"path": 0.9, "time": 1.5, "rows": 0.13},
-           "head-turn": {"path": 0.75, "time": 0.8, "rows": 0.16, "length": 0.10},
-           "crossing-pedestrian": {"path": 0.75, "time": 0.8},
-           "fig1-two-goals": {"rows": 0.2, "L_soft": 0.03},
-           "fig6-head-110": {"path": 0.45, "rows": 0.38, "length": 0.08, "L_soft": 0.03, "L_hard": 0.2},
-           "fig6-head-90": {"path": 0.4},
-           "restaurant-s1-target1": {"path": 0.75, "time": 0.8, "length": 0.07},
-           "restaurant-s2-target0": {"time": 1.0}}
+#: scenario that differ by nothing a user would call a change; README, "Equivalence with the Python loop"). SPREAD
+#: is its worst pair per scenario, the larger of two runs of it (2026-12-25: the twenty-fourth session's, and the
+#: twenty-fifth's on every scenario with the interventions): path (every sample of one run from the other's path,
+#: m), same time (same-time samples, m), rows (arrival ticks, relative), length (relative), L_soft, and the safety
+#: filter's interventions (ticks). A case's bound is max(DEFAULTS, MARGIN × SPREAD). Where they cannot agree: toy-
+#: two-goals' `simulate` against itself started ±1 µm away once drove 70 cm off its own run and arrived at tick 1006
+#: instead of 689 (planner b0ba29a); fig6-head-110's L_hard reads 0.00 or 0.18 (one partial's reading flips).
+DEFAULTS = {"path": 0.25, "time": 0.50, "rows": 0.12, "length": 0.05, "L_soft": 0.02, "L_hard": 0.01,
+            "interventions": 3}
+MARGIN = 1.3
+_COLS = ("path", "time", "rows", "length", "L_soft", "interventions")
+SPREAD = {name: dict(zip(_COLS, row)) for name, row in {
+    "crossing-pedestrian": (0.68, 0.61, 0.115, 0.096, 0.0093, 0),
+    "fig1-two-goals": (0.20, 0.29, 0.153, 0.010, 0.0218, 0),
+    "fig5-obstacle": (0.34, 0.35, 0.067, 0.032, 0.0088, 7),
+    "fig6-head-110": (0.32, 0.32, 0.286, 0.059, 0.0222, 1),
+    "fig6-head-70": (0.24, 0.24, 0.116, 0.029, 0.0100, 0),
+    "fig6-head-90": (0.31, 0.38, 0.096, 0.022, 0.0093, 1),
+    "head-turn": (0.55, 0.57, 0.130, 0.079, 0.0160, 0),
+    "restaurant-s1-target0": (0.74, 1.13, 0.099, 0.033, 0.0126, 0),
+    "restaurant-s1-target1": (0.54, 0.59, 0.031, 0.050, 0.0062, 0),
+    "restaurant-s2-target0": (0.36, 0.74, 0.051, 0.009, 0.0022, 4),
+    "restaurant-s2-target1": (0.36, 0.50, 0.086, 0.015, 0.0139, 0),
+    "toy-two-goals": (0.51, 0.51, 0.203, 0.034, 0.0426, 0)}.items()}
+#: L_hard is a threshold count over partials: where a reading flips, the bound is the flip.
+L_HARD_FLIP = {"fig6-head-110": 0.2}
+PATH_BOUND = DEFAULTS["path"]
+
+
+def bounds(name: str) -> dict:
+    """The bounds of ``name``'s case: max(DEFAULTS, MARGIN × SPREAD), L_hard from :data:`L_HARD_FLIP`."""
+    out = {k: max(v, MARGIN * SPREAD.get(name, {}).get(k, 0.0)) for k, v in DEFAULTS.items()}
+    out["L_hard"] = L_HARD_FLIP.get(name, DEFAULTS["L_hard"])
+    return out
+
+
 NAMES = ALL if os.environ.get("LEGIBOT_ROLLOUT_SCENARIOS") == "all" else CI_SET
 
 
@@ -115,23 +124,24 @@ def test_rollout_matches_the_python_loop(setup, name):
     assert bool(res.arrived) == run.reached
     n = min(len(tj), len(py))
     np.testing.assert_allclose(tj[:n, 0], py[:n, 0], atol=1e-4)
-    bound = CHAOTIC.get(name, {})
-    assert abs(len(tj) - len(py)) <= bound.get("rows", ROWS_TOL) * len(py), (len(tj), len(py))
+    bound = bounds(name)
+    assert abs(len(tj) - len(py)) <= bound["rows"] * len(py), (len(tj), len(py))
     path_dev = max(path_distance(tj[:, 1:3], py[:, 1:3]).max(), path_distance(py[:, 1:3], tj[:, 1:3]).max())
-    assert path_dev <= bound.get("path", PATH_BOUND), (name, float(path_dev))
+    assert path_dev <= bound["path"], (name, float(path_dev))
     dev = np.hypot(*(tj[:n, 1:3] - py[:n, 1:3]).T)
-    assert dev.max() <= bound.get("time", TIME_BOUND), (name, float(dev.max()), int(dev.argmax()))
+    assert dev.max() <= bound["time"], (name, float(dev.max()), int(dev.argmax()))
     # the same plans until the first convergence split (the loops agree to float32 precision until then)
     py_plans = [r["path"] for r in run.replans if "path" in r]
     assert len(py_plans) == len(run.replans) and int(res.replans) >= SAME_PLANS
     plan_dev = [float(np.abs(res.plans[i] - py_plans[i]).max()) for i in range(SAME_PLANS)]
     assert max(plan_dev) <= PLAN_TOL, (name, plan_dev)
     # the safety filter acts at the same moments (its choice is a threshold: allow a few ticks either way)
-    assert abs(int(res.safety_interventions) - run.safety_interventions) <= 3
-    assert float(res.path_length) == pytest.approx(run.path_length, rel=bound.get("length", LENGTH_TOL))
+    acts = (int(res.safety_interventions), run.safety_interventions)
+    assert abs(acts[0] - acts[1]) <= bound["interventions"], (name, acts)
+    assert float(res.path_length) == pytest.approx(run.path_length, rel=bound["length"])
     ev_j, ev_p = evaluate_run(scn, tj), evaluate_run(scn, py)
-    assert abs(ev_j["L_hard"] - ev_p["L_hard"]) <= bound.get("L_hard", 0.01), (ev_j["L_hard"], ev_p["L_hard"])
-    assert abs(ev_j["L_soft"] - ev_p["L_soft"]) <= bound.get("L_soft", L_SOFT_TOL), (ev_j["L_soft"], ev_p["L_soft"])
+    assert abs(ev_j["L_hard"] - ev_p["L_hard"]) <= bound["L_hard"], (ev_j["L_hard"], ev_p["L_hard"])
+    assert abs(ev_j["L_soft"] - ev_p["L_soft"]) <= bound["L_soft"], (ev_j["L_soft"], ev_p["L_soft"])
     # the in-JAX observer is the evaluator's
     L_hard, L_soft = legibility(rs, res)
     assert float(L_hard) == pytest.approx(ev_j["L_hard"], abs=1e-6)
@@ -180,7 +190,7 @@ def test_simulate_with_the_jax_engine_writes_the_rollouts_run(setup, tmp_path):
         assert row[0] == pytest.approx(p["t"], abs=1e-4)
         assert np.allclose(p["path"][0], row[1:3], atol=2e-3)
         assert set(p["expected_paths"]) == {g.name for g in scn.goals} and p["latency"] is None
-        assert p["status"] in {"converged", "max_iterations", "nonfinite_fallback"}  # run.json's names
+        assert p["status"] in {"converged", "max_iterations", "nonfinite_fallback", "stall_exit"}  # run.json's names
     assert run["replan_latency_s"]["median"] is None
     # `legibot compare --engine jax` runs both planners through the same compiled loop
     cmp = tmp_path / "cmp"
