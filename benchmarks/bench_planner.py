@@ -354,8 +354,9 @@ def split_rows(names=("restaurant-s1-target0", "toy-two-goals"), rounds: int = 6
     Each planner runs ``block`` warm replans in a row (:func:`_latency`), the two alternate block by block
     ``rounds`` times, and the medians of the block medians give t(1) and t(20). Then one iteration (task and
     legible lanes) costs (t(20) − t(1)) / 19 and the fixed work (straight lines, starts, shifts, each loop's
-    last trip, which only evaluates f, the exact breakdown, clearances, dispatch) t(1) minus one iteration. Blocks, not call-by-call
-    interleaving: switching programs on every call leaves each call's caches cold and inflates the fixed part.
+    last trip, which only evaluates f, the exact breakdown, clearances, dispatch) t(1) minus one iteration.
+    Blocks, not call-by-call interleaving: switching programs on every call leaves each call's caches cold and
+    inflates the fixed part.
     """
     rows = []
     for name in names:

@@ -688,7 +688,7 @@ def stall_exit(scene: Scene, path: jax.Array, config: PlannerConfig) -> jax.Arra
     In a tight gap C_LA's optimum can stand still, from a cold start as from a warm one: on random-s1000-008
     the robot came to rest 0.14 m from a table, where C_Sim's pull on the first waypoint (+17.9, +9.8) balanced
     those of the limits (−13.9, −10.7) and the obstacle term (−9.2, +3.8), the first step was under 0.1 mm, and
-    the robot stayed until its timeout (from 2 of 14 starts 1 µm–2 mm apart, before 2026-12-25). Then
+    the robot stayed until its timeout (from 1 or 2 of 14 starts 1 µm–2 mm apart, before 2026-12-25). Then
     :func:`optimize_legible` returns the expected path to G* (ξ̃^{G*}, C_Task's optimum) instead, with status
     ``Status.STALL_EXIT``, and puts it in the chosen lane for the next warm replan; once the robot moves faster
     than ``STALL_SPEED`` the legible plans resume. A robot's first plan, from rest, is not affected where its
@@ -784,8 +784,6 @@ def optimize_legible(scene: Scene, weights: Weights, expected: jax.Array, config
     lanes = lanes.at[lane].set(jnp.where(exit_ & (best < n_lanes), task_path, lanes[lane]))
     return Plan(path=path, expected_paths=expected, costs=report, status=status,
                 iterations=its[best], start=best.astype(jnp.int32), candidates=lanes)
-
-
 
 
 @xla.jit(static_argnames=("config",))

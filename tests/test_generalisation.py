@@ -343,9 +343,9 @@ def test_default_beats_the_baseline_closed_loop_on_a_fixed_random_set_under_both
 
 def test_a_robot_that_comes_to_rest_beside_a_table_gets_out_and_arrives():
     """random-s1000-008 from its own start: the robot comes to rest in the gap beside its third table, where
-    C_LA's optimum, cold or warm, stands still (its way on first heads toward the other diner's table). Before
-    optimize.stall_exit it stood there until its timeout (from 2 of 14 starts 1 µm–2 mm apart, this one among
-    them); now it follows the expected path to G* until it moves, and arrives."""
+    C_LA's optimum, cold or warm, stands still (C_Sim's pull on the first waypoint balanced by the limit and
+    obstacle terms'). Before optimize.stall_exit it stood there until its timeout (from 2 of 14 starts 1 µm–2 mm
+    apart, this one among them); now it follows the expected path to G* until it moves, and arrives."""
     from legibot_jax.sim import simulate
 
     scn = random_restaurant(1000, 8)
