@@ -73,7 +73,6 @@ SPREAD = {name: dict(zip(_COLS, row)) for name, row in {
     "toy-two-goals": (0.51, 0.51, 0.203, 0.034, 0.0426, 0)}.items()}
 #: L_hard is a threshold count over partials: where a reading flips, the bound is the flip.
 L_HARD_FLIP = {"fig6-head-110": 0.2}
-PATH_BOUND = DEFAULTS["path"]
 
 
 def bounds(name: str) -> dict:
@@ -373,7 +372,7 @@ def test_the_rollout_filters_every_command_as_the_loop_does(setup):
     # end each is within a few cm of the filter's 5 cm margin, and the two runs drive the same path
     for run_xy, t_end in ((tj[-1, 1:3], tj[-1, 0]), (filtered.trajectory[-1, 1:3], filtered.trajectory[-1, 0])):
         assert 0.0 <= clearance_at(scn, run_xy, t_end, observers=True) <= 0.15
-    assert path_distance(tj[:, 1:3], filtered.trajectory[:, 1:3]).max() <= PATH_BOUND
+    assert path_distance(tj[:, 1:3], filtered.trajectory[:, 1:3]).max() <= DEFAULTS["path"]
 
 
 def test_fewer_circle_slots_plan_the_same():

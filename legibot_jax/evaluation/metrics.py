@@ -11,6 +11,7 @@ import numpy as np
 
 from legibot_jax.evaluation._inputs import as_trajectory, positive
 from legibot_jax.evaluation.observer import in_field_of_view
+from legibot_jax.geometry import min_last, segment_distance
 from legibot_jax.obstacles import clearance
 
 #: Hall's proxemic radii used for the intrusion percentages, m (gap between the bodies).
@@ -189,11 +190,9 @@ def path_distance(points, polyline) -> np.ndarray:
     Returns:
         ``(N,)`` distances, m.
     """
-    p, poly = np.asarray(points, float), np.asarray(polyline, float)
-    a, b = poly[:-1], poly[1:]
-    ab = b - a
-    u = np.clip(np.sum((p[:, None] - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-18), 0.0, 1.0)
-    return np.min(np.linalg.norm(a + u[..., None] * ab - p[:, None], axis=-1), axis=1)
+    poly = np.asarray(polyline, float)
+    segments = np.concatenate([poly[:-1], poly[1:]], axis=1)
+    return min_last(segment_distance(np.asarray(points, float), segments, eps=0.0, xp=np), np)
 
 
 def navigation_metrics(scenario, trajectory, *, intimate: float = INTIMATE_DISTANCE,
