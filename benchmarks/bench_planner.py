@@ -23,6 +23,7 @@ Run ``python benchmarks/bench_planner.py``; it prints a markdown table. ``run()`
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -325,6 +326,89 @@ def batched_rows(scn, n: int = 256) -> list[dict]:
                                         "(goal ≥ 2,000)"} for k, t in best.items()]
 
 
+@contextlib.contextmanager
+def _terms_read_their_own():
+    """While active, traces see the terms of before 2026-12-25 (twenty-sixth session): each reads the path's
+    clearances and O*'s view itself (``costs._shared`` hands them nothing)."""
+    import legibot_jax.costs as costs_mod
+
+    saved = costs_mod._shared
+    costs_mod._shared = lambda path, scene, weights, ctx, *rest: ctx
+    try:
+        yield
+    finally:
+        costs_mod._shared = saved
+
+
+def shared_rows(names=("toy-two-goals", "restaurant-s1-target0"), rounds: int = 10, block: int = 50,
+                n: int = 256) -> list[dict]:
+    """The terms reading the clearances and the view once (``CostContext.clearance`` / ``view``) against each term
+    reading its own: ``plan_step`` traced twice in one process, warm replans alternated block by block (medians of
+    ``block``, the robot moving), and batched cold plans (vmap over ``n`` (λ_sim, λ_fov)) alternated round by round."""
+    from legibot_jax import xla
+
+    raw = plan_step._fun
+    variants = {"terms read their own (before)": _terms_read_their_own, "shared (now)": contextlib.nullcontext}
+
+    def fresh():  # a new jit of the same function: its own trace, under the context active at its first call
+        return jax.jit(lambda *a, **k: raw(*a, **k), static_argnames=("config",),
+                       compiler_options=xla.compiler_options())
+
+    rows = []
+    for name in names:
+        scn = lj.load_scenario(name)
+        cfg, w = scn.config, scn.weights
+        p = lj.LegibilityPlanner(cfg)
+        cold = (p._cold_path, p._cold_expected, p._false, np.float32(0.0), p._cold_lanes, p._zero)
+        fns, first = {}, None
+        for k, ctx in variants.items():
+            with ctx():
+                fns[k] = fresh()
+                first = jax.block_until_ready(fns[k](scn.scene, w, *cold, config=cfg))
+        scene = scn.scene._replace(robot_vel=(first.path[1] - first.path[0]) / cfg.dt)  # moving: not stalled
+        meds = {k: [] for k in fns}
+        prev = {k: first for k in fns}
+        for _ in range(rounds):
+            for k, f in fns.items():
+                ts = []
+                for i in range(block):
+                    q = prev[k] if i % 10 else first  # back to the first plan now and then: the robot stays put
+                    t0 = time.perf_counter()
+                    prev[k] = jax.block_until_ready(f(scene, w, q.path, q.expected_paths, np.bool_(True),
+                                                      np.float32(0.2), q.candidates, q.start, config=cfg))
+                    ts.append(time.perf_counter() - t0)
+                meds[k].append(np.median(ts) * 1e3)
+        for k in fns:
+            rows.append({"benchmark": f"warm replan, {name}, {k}", "value": float(np.median(meds[k])), "unit": "ms",
+                         "note": f"median of {rounds} block medians ({block} replans each), range "
+                                 f"{min(meds[k]):.3f}–{max(meds[k]):.3f}"})
+    scn = lj.load_scenario("restaurant-s1-target0")
+    cfg, base = scn.config, scn.weights
+    p = lj.LegibilityPlanner(cfg)
+    cold = (p._cold_path, p._cold_expected, p._false, np.float32(0.0), p._cold_lanes, p._zero)
+    side = int(round(n ** 0.5))
+    lam = jnp.stack(jnp.meshgrid(jnp.linspace(0.0, 80.0, side), jnp.linspace(0.0, 4.0, side)), -1).reshape(-1, 2)
+    batched = {}
+    for k, ctx in variants.items():
+        def plans(lam):  # a new function per variant: its own trace
+            return jax.vmap(lambda l: raw(scn.scene, base._replace(lambda_sim=l[0], lambda_fov=l[1]), *cold,
+                                          config=cfg).path)(lam)
+        with ctx():
+            batched[k] = jax.jit(plans, compiler_options=xla.compiler_options())
+            jax.block_until_ready(batched[k](lam))
+    rates = {k: [] for k in batched}
+    for _ in range(max(3, rounds // 2)):
+        for k, f in batched.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(lam))
+            rates[k].append(lam.shape[0] / (time.perf_counter() - t0))
+    for k, r in rates.items():
+        rows.append({"benchmark": f"batched plans/s, vmap over {lam.shape[0]} (λ_sim, λ_fov), {k}",
+                     "value": float(np.median(r)), "unit": "plans/s",
+                     "note": f"cold ({cfg.task_iters} + {cfg.legible_iters} iterations), range {min(r):.0f}–{max(r):.0f}"})
+    return rows
+
+
 def cold_rows() -> list[dict]:
     """Fresh processes: the first plan without a cache, then with a warm persistent cache before (tracing and
     lowering again) and after the exported program (:mod:`legibot_jax.aot`), alternated."""
@@ -440,6 +524,7 @@ def run(quick: bool = False) -> list[dict]:
     rows += split_rows(rounds=3 if quick else 6)
     rows += cold_rows()
     rows += xla_rows(rounds=2 if quick else 3)
+    rows += shared_rows(rounds=4 if quick else 10)
     scn = lj.load_scenario("restaurant-s1-target0")
     for w in (20, 40):
         cfg = scn.config.replace(horizon=w)
@@ -469,8 +554,12 @@ if __name__ == "__main__":
     ap.add_argument("--quick", action="store_true", help="fewer rounds and variants")
     ap.add_argument("--split-only", action="store_true", help="only the fixed-work / per-iteration split")
     ap.add_argument("--xla-only", action="store_true", help="only the XLA:CPU options (fresh processes)")
+    ap.add_argument("--shared-only", action="store_true",
+                    help="only the terms reading the clearances and the view once, against each reading its own")
     a = ap.parse_args()
-    if a.xla_only:
+    if a.shared_only:
+        print(markdown(shared_rows(rounds=4 if a.quick else 10)))
+    elif a.xla_only:
         print(markdown(xla_rows(rounds=2 if a.quick else 3)))
     elif a.split_only:
         print(markdown(split_rows(rounds=3 if a.quick else 6)))

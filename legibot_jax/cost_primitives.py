@@ -136,7 +136,25 @@ def deviation_angle(q: jax.Array, observer: jax.Array) -> jax.Array:
     return signed_angle(jnp.broadcast_to(h, q.shape), q - observer[:2])
 
 
-def visibility(q: jax.Array, observer: jax.Array, sharpness: float, exact: bool) -> jax.Array:
+def target_view(q: jax.Array, scene: Scene, exact: bool) -> tuple[jax.Array, jax.Array]:
+    r"""What C_FOV and the belief form of C_Sim both read of the points ``q``: :math:`|\theta_{dev}(q)|` to O*
+    (:func:`deviation_angle`, :func:`target_observer`; smooth unless ``exact``) and the travel gate
+    (:func:`travel_gate`). The sums of the terms compute them once per path (``CostContext.view``).
+
+    Args:
+        q: ``(T, 2)`` points (a path's ξ_1..ξ_T).
+        scene: Scene.
+        exact: Report (True) or surrogate (False) forms.
+
+    Returns:
+        ``(T,)`` absolute deviation, rad, and ``(T,)`` gate.
+    """
+    obs, _ = target_observer(scene)
+    return _abs(deviation_angle(q, obs), exact), travel_gate(q, scene, exact)
+
+
+def visibility(q: jax.Array, observer: jax.Array, sharpness: float, exact: bool,
+               dev: jax.Array | None = None) -> jax.Array:
     r"""v(q) of Eq. 4–5: 1 inside the observer's field of view, 0 outside.
 
     .. math:: v(q) = \mathbb{1}[\,|\theta_{dev}(q)| \le \theta_{fov}/2\,]
@@ -149,8 +167,9 @@ def visibility(q: jax.Array, observer: jax.Array, sharpness: float, exact: bool)
         observer: ``(4,)``.
         sharpness: k, 1/rad.
         exact: Step (report) or sigmoid (optimise).
+        dev: ``(*)`` :math:`|\theta_{dev}(q)|` when the caller has it (:func:`target_view`), or None.
     """
-    dev = _abs(deviation_angle(q, observer), exact)
+    dev = _abs(deviation_angle(q, observer), exact) if dev is None else dev
     margin = 0.5 * observer[3] - dev
     return (margin >= 0).astype(q.dtype) if exact else jax.nn.sigmoid(sharpness * margin)
 

@@ -36,7 +36,8 @@ from legibot_jax import registry
 from legibot_jax.cost_primitives import (  # noqa: F401  (re-exported: the terms' shared pieces)
     VEL_EPS, WALKER_RANGE, _abs, _hinge, all_visibility, any_circle, circle_clearance, clearances, deviation_angle,
     diner_goals, early_weights, grid_clearance, if_circles,
-    observer_log_odds, other_observers, target_observer, target_observer_index, travel_gate, visibility, walker_gate)
+    observer_log_odds, other_observers, target_observer, target_observer_index, target_view, travel_gate, visibility,
+    walker_gate)
 from legibot_jax.registry import register_term, register_weight
 from legibot_jax.types import PlannerConfig, Scene, Weights
 
@@ -56,10 +57,18 @@ class CostContext(NamedTuple):
     Attributes:
         goal: ``(2,)`` the goal this path drives to (G* for ξ, G for ξ̃^G).
         expected: ``(G, w+1, 2)`` expected paths ξ̃^G (zeros when only C_Task is evaluated).
+        clearance: ``(C_obs, C_app)`` of the path being evaluated (:func:`clearance_costs`), or None. Set only by
+            the sums of the terms (:func:`task_cost`, :func:`legible_cost`, :func:`breakdown`) for the path they
+            were given, so that the two terms read the path's clearances once; a caller of a single term leaves
+            it None and the term computes its own.
+        view: ``(|θ_dev|, gate)`` of the path's ξ_1..ξ_T (:func:`~legibot_jax.cost_primitives.target_view`), which
+            C_FOV and the belief form of C_Sim both read; set, like ``clearance``, only by the sums.
     """
 
     goal: jax.Array
     expected: jax.Array
+    clearance: tuple | None = None
+    view: tuple | None = None
 
 
 # ---- kinematics helpers ----------------------------------------------------------------------
@@ -89,6 +98,54 @@ def goal_cost(path, scene, weights, ctx, config, exact=False):
     return config.dt * jnp.sum(_hinge(d - scene.arrive_distance, exact))
 
 
+def clearance_costs(path, scene, weights, ctx, config, exact=False) -> tuple[jax.Array, jax.Array]:
+    r"""C_obs and C_app (:func:`obstacle_cost`, :func:`approach_cost`) from one reading of the path's clearances.
+
+    Both terms are functions of the clearances :math:`c_o(\xi_t)` of the same waypoints: one bilinear read of the
+    distance grid and, when a circle slot is live, one evaluation of the moving circles (a single ``lax.cond``
+    for both terms). Computed together, the forward pass reads them once and the backward pass transposes them
+    once, where two separate terms did each twice.
+
+    Args:
+        path: ``(w+1, 2)``.
+        scene, weights, ctx, config: As for every term.
+        exact: Hard hinges (report) or smooth ones (optimise).
+
+    Returns:
+        ``(C_obs, C_app)``, each ``()``.
+    """
+    x = jnp.clip((safe_norm(path[1:] - ctx.goal) - scene.arrive_distance) / GOAL_TAPER, 0.0, 1.0)
+    # cp.smoothstep's value, multiplied in this order: the closed loop amplifies a change of rounding
+    c0 = weights.clearance * x * x * (3.0 - 2.0 * x)  # (T,)
+    r = scene.robot_radius
+
+    def obstacle(c, c0):  # c: (N,) or (N, C) clearances of the robot's disc
+        c0 = c0 if c.ndim == 1 else c0[:, None]
+        return jnp.sum(_hinge(c0 - c[1:], exact) ** 2)
+
+    def approach(c):
+        rate = -(c[1:] - c[:-1]) / config.dt
+        prox = jnp.exp(-jnp.maximum(c[:-1], 0.0) / APPROACH_LENGTH)
+        return jnp.sum(_hinge(rate, exact) * prox)
+
+    def circles(p, c0):
+        c = circle_clearance(p, scene, config.dt) - r
+        return obstacle(c, c0), approach(c)
+
+    def no_circles(p, c0):
+        return jnp.zeros((), p.dtype), jnp.zeros((), p.dtype)
+
+    # the circle slots only when one is live (cost_primitives.any_circle); masked slots read +100 m and add ~0
+    obs_c, app_c = if_circles(scene, circles, no_circles, path, c0)
+    g = grid_clearance(path, scene) - r
+    return 0.0 + obs_c + obstacle(g, c0), config.dt * (0.0 + app_c + approach(g))
+
+
+def _clearance(path, scene, weights, ctx, config, exact):
+    """``ctx.clearance`` when the sum of the terms set it for this path, else :func:`clearance_costs`."""
+    return ctx.clearance if ctx.clearance is not None else clearance_costs(path, scene, weights, ctx, config, exact)
+
+
 def obstacle_cost(path, scene, weights, ctx, config, exact=False):
     r"""Closest distance to obstacles on a squared hinge at the desired clearance c₀.
 
@@ -100,18 +157,9 @@ def obstacle_cost(path, scene, weights, ctx, config, exact=False):
     the last ``GOAL_TAPER`` before the arrival radius: serving a table means coming close to it, and
     with the full margin the robot stalls just outside ``arrive_distance`` whenever the perceived
     table looks a few centimetres larger than it is. Contact (c < 0) is penalised everywhere.
+    Computed with C_app from one reading of the clearances (:func:`clearance_costs`).
     """
-    x = jnp.clip((safe_norm(path[1:] - ctx.goal) - scene.arrive_distance) / GOAL_TAPER, 0.0, 1.0)
-    # cp.smoothstep's value, multiplied in this order: the closed loop amplifies a change of rounding
-    c0 = weights.clearance * x * x * (3.0 - 2.0 * x)  # (T,)
-    r = scene.robot_radius
-
-    def circles(p, c0):
-        return jnp.sum(_hinge(c0[:, None] - (circle_clearance(p, scene, config.dt)[1:] - r), exact) ** 2)
-
-    # the circle slots only when one is live (cost_primitives.any_circle); masked slots read +100 m and add ~0
-    total = 0.0 + if_circles(scene, circles, lambda p, c0: jnp.zeros((), p.dtype), path, c0)
-    return total + jnp.sum(_hinge(c0 - (grid_clearance(path, scene)[1:] - r), exact) ** 2)
+    return _clearance(path, scene, weights, ctx, config, exact)[0]
 
 
 def approach_cost(path, scene, weights, ctx, config, exact=False):
@@ -119,19 +167,10 @@ def approach_cost(path, scene, weights, ctx, config, exact=False):
 
     .. math:: C_{app} = \sum_{t=0}^{T-1}\sum_o \Delta t\ \Big[-\frac{c_o(\xi_{t+1}) - c_o(\xi_t)}{\Delta t}\Big]_+
               e^{-[c_o(\xi_t)]_+/\ell}, \quad \ell = 0.5\,\mathrm{m}
+
+    Computed with C_obs from one reading of the clearances (:func:`clearance_costs`).
     """
-    r = scene.robot_radius
-
-    def part(c):
-        rate = -(c[1:] - c[:-1]) / config.dt
-        prox = jnp.exp(-jnp.maximum(c[:-1], 0.0) / APPROACH_LENGTH)
-        return jnp.sum(_hinge(rate, exact) * prox)
-
-    # the circle slots only when one is live (cost_primitives.any_circle); masked slots add ~0 (e^{-200})
-    total = 0.0 + if_circles(scene, lambda p: part(circle_clearance(p, scene, config.dt) - r),
-                             lambda p: jnp.zeros((), p.dtype), path)
-    total = total + part(grid_clearance(path, scene) - r)
-    return config.dt * total
+    return _clearance(path, scene, weights, ctx, config, exact)[1]
 
 
 def accel_cost(path, scene, weights, ctx, config, exact=False):
@@ -327,8 +366,7 @@ def fov_cost(path, scene, weights, ctx, config, exact=False):
     Zero when the scene has no observer; each step multiplied by :func:`travel_gate`.
     """
     obs, has_obs = target_observer(scene)
-    dev = _abs(deviation_angle(path[1:], obs), exact)
-    gate = travel_gate(path[1:], scene, exact)
+    dev, gate = ctx.view if ctx.view is not None else target_view(path[1:], scene, exact)
     return jnp.where(has_obs, jnp.sum(gate * jnp.tanh(dev / (0.5 * obs[3]))), 0.0)
 
 
@@ -418,6 +456,7 @@ def breakdown(path: jax.Array, scene: Scene, weights: Weights, ctx: CostContext,
     out = {}
     task = 0.0
     extra = 0.0
+    ctx = _shared(path, scene, weights, ctx, config, exact, [t for t in TERMS.values() if t.task or not task_only])
     for name, term in TERMS.items():
         if task_only and not term.task:
             continue
@@ -433,16 +472,28 @@ def breakdown(path: jax.Array, scene: Scene, weights: Weights, ctx: CostContext,
     return out
 
 
+def _shared(path, scene, weights, ctx, config, exact, terms) -> CostContext:
+    """``ctx`` with what several of ``terms`` read of ``path`` computed once: ``clearance`` (C_obs and C_app,
+    :func:`clearance_costs`) and ``view`` (C_FOV and C_Sim, :func:`~legibot_jax.cost_primitives.target_view`)."""
+    if ctx.clearance is None and any(t.fn in (obstacle_cost, approach_cost) for t in terms):
+        ctx = ctx._replace(clearance=clearance_costs(path, scene, weights, ctx, config, exact))
+    if ctx.view is None and any(t.fn in (fov_cost, sim_cost) for t in terms):
+        ctx = ctx._replace(view=target_view(path[1:], scene, exact))
+    return ctx
+
+
 def task_cost(path, scene, weights, ctx, config, exact=False) -> jax.Array:
     """C_Task: the weighted sum of the §III-B terms (the observer's model of efficient motion)."""
-    return sum(getattr(weights, t.weight) * t.fn(path, scene, weights, ctx, config, exact)
-               for t in TERMS.values() if t.task)
+    terms = [t for t in TERMS.values() if t.task]
+    ctx = _shared(path, scene, weights, ctx, config, exact, terms)
+    return sum(getattr(weights, t.weight) * t.fn(path, scene, weights, ctx, config, exact) for t in terms)
 
 
 def legible_cost(path, scene, weights, ctx, config, exact=False) -> jax.Array:
     r"""C_LA of Eq. 8: :math:`C_{Task} + \lambda_{sim} C_{Sim} + \lambda_{fov} C_{FOV}`."""
-    return sum(getattr(weights, t.weight) * t.fn(path, scene, weights, ctx, config, exact)
-               for t in TERMS.values())
+    terms = list(TERMS.values())
+    ctx = _shared(path, scene, weights, ctx, config, exact, terms)
+    return sum(getattr(weights, t.weight) * t.fn(path, scene, weights, ctx, config, exact) for t in terms)
 
 
 def min_clearance(path: jax.Array, scene: Scene, config: PlannerConfig) -> jax.Array:

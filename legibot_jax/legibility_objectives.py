@@ -250,12 +250,12 @@ def belief_sim(path: jax.Array, scene, weights, ctx, config, exact: bool = False
     if config.budget is not None and config.belief_budget_from == "plan":
         s_b = _budget_fade(config.budget, plan_detour(path, scene, ctx, exact))
         ref = _belief_shortfall(expected, scene, config, exact, beta)
-        own = _belief_shortfall(path, scene, config, exact, beta)
+        own = _belief_shortfall(path, scene, config, exact, beta, ctx.view)
         return config.belief_scale * walker * (own + (1.0 - s_b) * jnp.maximum(ref - own, 0.0))
     scale = config.belief_scale
     if config.budget is not None:  # s_b: fade out as the delivery's detour reaches its budget
         scale = scale * _budget_fade(config.budget, scene.detour)
-    return scale * walker * _belief_shortfall(path, scene, config, exact, beta)
+    return scale * walker * _belief_shortfall(path, scene, config, exact, beta, ctx.view)
 
 
 def _budget_fade(budget: float, detour: jax.Array) -> jax.Array:
@@ -263,8 +263,9 @@ def _budget_fade(budget: float, detour: jax.Array) -> jax.Array:
     return cp.smoothstep((budget - detour) / BUDGET_FADE)
 
 
-def _belief_shortfall(path: jax.Array, scene, config, exact: bool, beta: float) -> jax.Array:
-    """:func:`belief_sim`'s sum over the steps, Σ_t g_t [...], before κ, the walker gate and the budget."""
+def _belief_shortfall(path: jax.Array, scene, config, exact: bool, beta: float, view=None) -> jax.Array:
+    """:func:`belief_sim`'s sum over the steps, Σ_t g_t [...], before κ, the walker gate and the budget; ``view``:
+    ``path``'s :func:`~legibot_jax.cost_primitives.target_view` when the caller has it (``CostContext.view``)."""
     short = (lambda x: jnp.maximum(x, 0.0)) if exact else (lambda x: 0.02 * jax.nn.softplus(x / 0.02))
     q = path[1:]
     p = goal_belief(q, scene, beta)  # (G, T)
@@ -273,7 +274,8 @@ def _belief_shortfall(path: jax.Array, scene, config, exact: bool, beta: float) 
     p0 = 1.0 / jnp.maximum(jnp.sum(scene.goal_mask | is_target), 1)
     c = config.belief_cap if config.belief_cap_from == "absolute" else p0 + (1.0 - p0) * config.belief_cap
     obs, has_obs = cp.target_observer(scene)
-    vis = jnp.where(has_obs, cp.visibility(q, obs, config.vis_sharpness, exact), 1.0)
+    dev, gate = cp.target_view(q, scene, exact) if view is None else view
+    vis = jnp.where(has_obs, cp.visibility(q, obs, config.vis_sharpness, exact, dev), 1.0)
     step = vis * short(c - p_star) + (1.0 - vis) * short(c - p0)  # (T,)
     if config.observers == "all":
         mine = diner_goals(scene)  # (O,)
@@ -283,5 +285,4 @@ def _belief_shortfall(path: jax.Array, scene, config, exact: bool, beta: float) 
         others = other_observers(scene)
         v_all = all_visibility(q, scene, config.vis_sharpness, exact)  # (O, T)
         step = step + jnp.sum(jnp.where(others[:, None], v_all * wrong, 0.0), axis=0) / jnp.maximum(jnp.sum(others), 1)
-    gate = cp.travel_gate(q, scene, exact)
     return jnp.sum(gate * step)

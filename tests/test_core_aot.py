@@ -201,9 +201,18 @@ def test_the_default_follows_the_compilation_cache(tmp_path, monkeypatch):
 
 
 KEY_SCRIPT = """
-import jax, numpy as np
+import types
+import jax, jax.numpy as jnp, numpy as np
 import legibot_jax as lj
-from legibot_jax import aot
+from legibot_jax import aot, registry
+
+def probe(path, scene, weights, ctx, config, exact=False):  # a term with a nested function (a code constant)
+    def inner(p):
+        return jnp.sum(p * 0.0)
+    return inner(path)
+
+registry.register_term("probe", probe, task=False, default=0.0, high=1.0)
+print("nested", any(isinstance(c, types.CodeType) for t in registry.TERMS.values() for c in t.fn.__code__.co_consts))
 scn = lj.load_scenario("toy-two-goals")
 cfg = scn.config
 p = lj.LegibilityPlanner(cfg)
@@ -215,8 +224,8 @@ print(aot.program_key(cfg, tree, tuple(jax.typeof(x) for x in leaves)))
 
 def test_the_program_key_is_the_same_in_every_process():
     """A second process finds the first one's file: the key digests nothing process-specific. (Terms with nested
-    functions, such as C_obs and C_app, once put their code objects' memory addresses into it, so every process
-    exported and compiled again.)"""
+    functions, such as C_obs and C_app until 2026-12-25, once put their code objects' memory addresses into it, so
+    every process exported and compiled again; the script registers such a term.)"""
     import os
     import subprocess
     import sys
@@ -226,10 +235,9 @@ def test_the_program_key_is_the_same_in_every_process():
         env = {**os.environ, "PYTHONHASHSEED": seed, "JAX_PLATFORMS": "cpu", "LEGIBOT_JAX_CACHE": "off"}
         out = subprocess.run([sys.executable, "-c", KEY_SCRIPT], capture_output=True, text=True, env=env, timeout=120)
         assert out.returncode == 0, out.stderr
+        assert "nested True" in out.stdout  # the case the key must survive is really there
         keys.add(out.stdout.split()[-1])
     assert len(keys) == 1 and len(next(iter(keys))) == 64
-    assert any(isinstance(c, type(test_the_program_key_is_the_same_in_every_process.__code__)) for t in lj.costs.TERMS.values()
-               for c in t.fn.__code__.co_consts)  # the case the key must survive is really there
 
 
 def test_the_jax_engines_rollout_is_stored_and_loaded_like_the_plan_step(aot_dir):

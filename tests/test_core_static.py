@@ -150,3 +150,42 @@ def test_unknown_optimizer_or_loop_is_an_error():
         lj.PlannerConfig(derivative="finite-differences")
     assert lj.PlannerConfig(optimizer="newton").legible_iters == 20
     assert lj.PlannerConfig().legible_iters == 80
+
+
+@pytest.mark.parametrize("people", [False, True])
+def test_the_sums_of_the_terms_read_the_clearances_and_the_view_once(people, monkeypatch):
+    """C_obs and C_app come from one reading of the path's clearances (costs.clearance_costs), C_FOV and the belief
+    form of C_Sim from one reading of O*'s view of it (cost_primitives.target_view): the sums give the values of
+    the terms evaluated one by one, and a gradient of C_LA reads the grid, the circles and the view once."""
+    cfg = _cfg().replace(horizon=10)
+    kw = dict(circles=[[-1.0, -1.6, 0.3]], circle_vel=[[0.1, 0.0]]) if people else {}
+    scene = _scene(cfg, observers=[[2.0, 0.0, 2.5, 2.0]], **kw)
+    w = lj.make_weights()
+    x = jnp.asarray(np.linspace([-2.6, -2.6], [1.0, 0.5], cfg.horizon), jnp.float32)  # past the tables and walls
+    path = optimize._with_robot(scene, x)
+    ctx = costs.CostContext(scene.goals[0], jnp.stack([path] * cfg.max_goals))
+    for exact in (False, True):
+        one_by_one = {k: float(t.fn(path, scene, w, ctx, cfg, exact)) for k, t in costs.TERMS.items()}
+        assert one_by_one["obstacle"] > 0 and one_by_one["approach"] > 0  # the path comes close: both terms count
+        got = costs.breakdown(path, scene, w, ctx, cfg, exact=exact)
+        for k, v in one_by_one.items():
+            np.testing.assert_allclose(float(got[k]), v, rtol=1e-6, err_msg=k)
+        want = sum(getattr(w, t.weight) * one_by_one[k] for k, t in costs.TERMS.items())
+        np.testing.assert_allclose(float(costs.legible_cost(path, scene, w, ctx, cfg, exact)), want, rtol=1e-5)
+    assert cfg.sim_form == "belief" and cfg.belief_budget_from == "plan"  # the default: it also reads ξ̃^{G*}'s view
+    reads = {"grid": 0, "circles": 0, "view": 0}
+
+    def counted(name, fn):
+        def wrapper(*a, **k):
+            reads[name] += 1
+            return fn(*a, **k)
+        return wrapper
+
+    monkeypatch.setattr(costs, "grid_clearance", counted("grid", costs.grid_clearance))
+    monkeypatch.setattr(costs, "circle_clearance", counted("circles", costs.circle_clearance))
+    view = counted("view", costs.target_view)
+    monkeypatch.setattr(costs, "target_view", view)
+    monkeypatch.setattr(costs.lo.cp, "target_view", view)
+    jax.make_jaxpr(jax.grad(lambda y: costs.legible_cost(optimize._with_robot(scene, y), scene, w, ctx, cfg)))(x)
+    # traced: the circles' cond traces both branches once; the view is the path's and the expected path's (the budget)
+    assert reads == {"grid": 1, "circles": 1, "view": 2}, reads
