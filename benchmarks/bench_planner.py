@@ -19,6 +19,9 @@ Run ``python benchmarks/bench_planner.py``; it prints a markdown table. ``run()`
 * **XLA rows** (:func:`xla_rows`, ``--xla-only``) — first plan, backend compile and warm replan under XLA's
   defaults, the package's compile options (:mod:`legibot_jax.xla`) and those with ``-O0``, in fresh alternated
   processes.
+* **shared rows** (:func:`shared_rows`, ``--shared-only``) — the terms reading the path's clearances and O*'s view
+  once (``CostContext.clearance`` / ``view``) against each term reading its own: warm replans on toy-two-goals and
+  restaurant-s1 and batched cold plans, the two programs alternated in one process.
 """
 
 from __future__ import annotations
