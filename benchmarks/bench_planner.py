@@ -343,6 +343,12 @@ def _terms_read_their_own():
         costs_mod._shared = saved
 
 
+def _cold_args(cfg) -> tuple:
+    """``plan_step``'s arguments after ``(scene, weights)`` for a cold plan, as ``LegibilityPlanner.plan`` passes them."""
+    p = lj.LegibilityPlanner(cfg)
+    return p._cold_path, p._cold_expected, p._false, np.float32(0.0), p._cold_lanes, p._zero
+
+
 def shared_rows(names=("toy-two-goals", "restaurant-s1-target0"), rounds: int = 10, block: int = 50,
                 n: int = 256) -> list[dict]:
     """The terms reading the clearances and the view once (``CostContext.clearance`` / ``view``) against each term
@@ -361,8 +367,7 @@ def shared_rows(names=("toy-two-goals", "restaurant-s1-target0"), rounds: int = 
     for name in names:
         scn = lj.load_scenario(name)
         cfg, w = scn.config, scn.weights
-        p = lj.LegibilityPlanner(cfg)
-        cold = (p._cold_path, p._cold_expected, p._false, np.float32(0.0), p._cold_lanes, p._zero)
+        cold = _cold_args(cfg)
         fns, first = {}, None
         for k, ctx in variants.items():
             with ctx():
@@ -387,8 +392,7 @@ def shared_rows(names=("toy-two-goals", "restaurant-s1-target0"), rounds: int = 
                                  f"{min(meds[k]):.3f}–{max(meds[k]):.3f}"})
     scn = lj.load_scenario("restaurant-s1-target0")
     cfg, base = scn.config, scn.weights
-    p = lj.LegibilityPlanner(cfg)
-    cold = (p._cold_path, p._cold_expected, p._false, np.float32(0.0), p._cold_lanes, p._zero)
+    cold = _cold_args(cfg)
     side = int(round(n ** 0.5))
     lam = jnp.stack(jnp.meshgrid(jnp.linspace(0.0, 80.0, side), jnp.linspace(0.0, 4.0, side)), -1).reshape(-1, 2)
     batched = {}
