@@ -16,6 +16,7 @@ import os
 import sys
 import warnings
 from pathlib import Path
+from typing import NoReturn
 
 from legibot_jax import xla
 from legibot_jax.argtypes import (OBJECTIVE_FLAGS, WEIGHT_FLAGS, add_objective_args, add_weight_args,  # noqa: F401
@@ -189,5 +190,34 @@ def main(argv: list[str] | None = None) -> int:
         warnings.formatwarning = fmt
 
 
+def entry(argv: list[str] | None = None) -> NoReturn:
+    """The ``legibot`` console script and ``python -m legibot_jax.cli``: :func:`main`, then exit with its status.
+
+    A process that has loaded ``qi`` (``run --robot``, ``pepper-sim``) leaves libqi's event-loop threads
+    running. If one of them asks for the GIL while the interpreter is finalising, CPython ends that
+    thread with a forced unwind, libqi's ``catch (...)`` swallows it, and the C++ runtime aborts the
+    process ("FATAL: exception not rethrown", status -6), after the command has already printed its
+    result or its error. So, once ``qi`` is loaded, this flushes the standard streams and the logging
+    handlers and leaves with :func:`os._exit`, which skips finalisation: the exit status is the
+    command's whatever libqi's threads are doing. Every output file is closed by then (the commands
+    write to a temporary name and rename it into place). Without ``qi`` it is a plain ``sys.exit``.
+
+    Args:
+        argv: The arguments without the program name; None reads ``sys.argv``.
+    """
+    code = main(argv)
+    if "qi" in sys.modules:
+        import logging
+
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed or broken pipe: nothing more can be written to it
+                pass
+        logging.shutdown()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

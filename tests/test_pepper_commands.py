@@ -126,6 +126,28 @@ def test_run_refuses_a_bad_robot_url_in_a_subprocess(tmp_path, case):
     assert [line for line in proc.stdout.splitlines() if not line.startswith(("[I]", "[W]"))] == []  # qi's log only
 
 
+@pytest.mark.parametrize("loads_qi", [True, False])
+def test_a_process_that_loaded_qi_exits_without_finalising_the_interpreter(tmp_path, loads_qi):
+    """Stop 44's CI: ``run --robot`` printed its error, then the process died of SIGABRT (-6), not status 2.
+
+    libqi's threads can ask for the GIL while CPython finalises; the forced unwind that ends them is
+    swallowed by libqi and the C++ runtime aborts. The race is rare, so this checks the mechanism that
+    removes it: once ``qi`` is loaded, :func:`legibot_jax.cli.entry` leaves before finalisation (an
+    ``atexit`` hook never runs); a command that never loads ``qi`` finalises as usual.
+    """
+    argv = (["run", "toy-two-goals", "--robot", f"tcp://127.0.0.1:{closed_port()}"] if loads_qi
+            else ["plan", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "plan.json")])
+    code = ("import atexit, sys\n"
+            "atexit.register(lambda: print('finalised', file=sys.stderr))\n"
+            "from legibot_jax.cli import entry\n"
+            f"entry({argv!r})\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "LEGIBOT_JAX_CACHE": "off"})
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.startswith("error: ") and "Traceback" not in proc.stderr
+    assert ("finalised" in proc.stderr) is not loads_qi, proc.stderr
+
+
 def test_run_reports_bad_input(tmp_path):
     url = f"tcp://127.0.0.1:{closed_port()}"
     for argv, field in ((["run", "toy-two-goals", "--robot", "http://x"], "--robot"),
