@@ -12,6 +12,11 @@ non-target diners, each gated by its own view, of the Eq. 11-weighted probabilit
     python benchmarks/bench_generalisation.py --n 50 --seed 1000          # the report range
     python benchmarks/bench_generalisation.py --n 50 --seed 0 --sim-form belief --reuse out.json
 
+``--starts K`` runs every scene K times per planner, from its own start and K − 1 starts moved by N(0, σ²) per
+axis (``--sigma``, m; seeded, the same offsets everywhere), and averages each scene's figures; the ceiling is
+searched from the scene's own start. The closed loop is chaotic, so one run per scene moves the mean efficiency
+by about ±0.06 with rounding alone; the average over nearby starts is the steadier figure.
+
 ``--sim-form``, ``--observers``, ``--scale``, ``--enough``, ``--unseen-h``, ``--warm-iters`` and ``--warm-lr`` set the
 planner's ``sim_form``, ``observers``, ``belief_scale``, ``belief_cap``, ``unseen_h``, ``warm_iters`` and
 ``warm_learning_rate`` on every scene (``PlannerConfig``, as a scenario's ``[planner]`` table would), and
@@ -60,6 +65,38 @@ def _scores(scn, traj) -> dict:
     return out
 
 
+def _shifts(starts: int, sigma: float) -> np.ndarray:
+    """The start offsets of ``--starts``: the scene's own start, then ``starts − 1`` moved by N(0, σ²) per
+    axis (seeded: the same offsets for every scene, both planners and every run of the benchmark)."""
+    jit = np.random.default_rng(0).normal(0.0, sigma, size=(max(starts - 1, 0), 2))
+    return np.concatenate([np.zeros((1, 2)), jit])
+
+
+def _runs(scn, planner, weights, shifts) -> dict:
+    """:func:`_run` from each start of ``shifts``; one start is that run, several are averaged: L, path
+    length and visibility are means, ``reached`` the share of starts that arrived, ``collisions`` and the
+    plan counts sums. ``starts`` keeps each run's own record."""
+    import dataclasses
+
+    runs = [_run(scn if not d.any() else dataclasses.replace(
+        scn, robot=dataclasses.replace(scn.robot, xy=np.asarray(scn.robot.xy) + d)), planner, weights) for d in shifts]
+    if len(runs) == 1:
+        return runs[0]
+    out = {"reached": float(np.mean([r["reached"] for r in runs])),
+           "collisions": int(sum(r["collisions"] for r in runs)),
+           "path_length": float(np.mean([r["path_length"] for r in runs])),
+           "stop_reason": runs[0]["stop_reason"],
+           "late_plans": int(sum(r["late_plans"] for r in runs)), "replans": int(sum(r["replans"] for r in runs)),
+           "visibility_pct": float(np.mean([r["visibility_pct"] or 0.0 for r in runs])),
+           "wall_s": float(sum(r["wall_s"] for r in runs)), "L": {}, "starts": runs}
+    for m in MODELS:
+        others = [r["L"][m]["others_p_target"] for r in runs]
+        out["L"][m] = {"soft": float(np.mean([r["L"][m]["soft"] for r in runs])),
+                       "hard": float(np.mean([r["L"][m]["hard"] for r in runs])),
+                       "others_p_target": None if others[0] is None else float(np.mean(others))}
+    return out
+
+
 def _run(scn, planner, weights) -> dict:
     from legibot_jax.evaluation.metrics import navigation_metrics
     from legibot_jax.sim import simulate
@@ -89,7 +126,7 @@ def _run(scn, planner, weights) -> dict:
 _STATE: dict = {}
 
 
-def _init(planner_over, weight_over):
+def _init(planner_over, weight_over, shifts=None):
     import legibot_jax.cli as cli
     from legibot_jax.types import PlannerConfig
 
@@ -97,6 +134,7 @@ def _init(planner_over, weight_over):
     PlannerConfig(**planner_over)  # InputError naming planner.<field> before any work
     _STATE["planner"] = planner_over
     _STATE["over"] = weight_over
+    _STATE["shifts"] = np.zeros((1, 2)) if shifts is None else np.asarray(shifts, float)
 
 
 def _work(job):
@@ -115,13 +153,16 @@ def _work(job):
     weights = make_weights(**w)
     rec = {"scene": scn.name, "group": "paper" if isinstance(key, str) else "random",
            "n_goals": len(scn.goals), "target_sees_start": bool(target_sees_start(scn))}
-    rec["legible"] = _run(scn, "legible", weights)
+    shifts = _STATE["shifts"]
+    rec["legible"] = _runs(scn, "legible", weights, shifts)
     if reuse is not None:
         rec["baseline"], rec["ceiling"] = reuse["baseline"], reuse["ceiling"]
     else:
-        rec["baseline"] = _run(scn, "baseline", weights)
+        rec["baseline"] = _runs(scn, "baseline", weights, shifts)
         t0 = time.perf_counter()
-        c = gated_ceilings(scn, rec["baseline"]["path_length"], models=MODELS, samples=samples, seed=0)
+        # the search runs from the scene's own start, in the budget of the baseline run from it
+        base0 = rec["baseline"]["starts"][0] if "starts" in rec["baseline"] else rec["baseline"]
+        c = gated_ceilings(scn, base0["path_length"], models=MODELS, samples=samples, seed=0)
         rec["ceiling"] = {m: {"soft": c[m]["L_soft"], "hard": c[m]["L_hard"]} for m in MODELS}
         rec["ceiling_s"] = time.perf_counter() - t0
     return rec
@@ -142,9 +183,18 @@ def _efficiency(r, m, mode="soft"):
     return (leg - base) / (ceil - base) if ceil - base > HEADROOM else None
 
 
+def one_start(records: list[dict], k: int) -> list[dict]:
+    """``records`` of a ``--starts`` run as if only start ``k`` had been run (the ceilings stay)."""
+    return [{**r, "legible": r["legible"]["starts"][k], "baseline": r["baseline"]["starts"][k]} for r in records]
+
+
 def summarise(records: list[dict]) -> dict:
-    """The issue's goal figures over ``records`` (one group), per observer model."""
+    """The issue's goal figures over ``records`` (one group), per observer model; with several starts per
+    scene also ``efficiency_each_start``: the mean efficiency of each start alone, per model."""
     out = {"scenes": len(records)}
+    if records and "starts" in records[0]["legible"] and "starts" in records[0]["baseline"]:
+        alone = [summarise(one_start(records, k)) for k in range(len(records[0]["legible"]["starts"]))]
+        out["efficiency_each_start"] = {m: [a[m]["efficiency_mean"] for a in alone] for m in MODELS}
     ratio = [r["legible"]["path_length"] / r["baseline"]["path_length"] for r in records]
     out["overhead_mean"] = float(np.mean(ratio))
     out["overhead_max"] = float(np.max(ratio))
@@ -198,7 +248,8 @@ def scene_table(records: list[dict]) -> str:
                *["–" if x is None else f"{x:.2f}" for x in e],
                *[f"{lg['L'][m]['hard']:.2f}/{bl['L'][m]['hard']:.2f}/{_ceiling(r, m, 'hard'):.2f}" for m in MODELS],
                f"{lg['path_length'] / bl['path_length']:.3f}", str(lg["collisions"]),
-               "yes" if lg["reached"] else "NO", f"{lg['visibility_pct'] or 0:.0f}",
+               "yes" if lg["reached"] == 1 else ("NO" if not lg["reached"] else f"{lg['reached']:.2f}"),
+               f"{lg['visibility_pct'] or 0:.0f}",
                "–" if op[0] is None else f"{op[0]:.2f}/{op[1]:.2f}"]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
@@ -217,6 +268,10 @@ def summary_table(summaries: dict) -> str:
         ("mean efficiency (soft), scenes with headroom [n]", "≥ 0.9",
          lambda s, m: f"{fmt(s[m]['efficiency_mean'])} [{s[m]['headroom_scenes']}]"),
         ("median efficiency (soft)", "–", lambda s, m: fmt(s[m]["efficiency_median"])),
+        ("mean efficiency of each start alone, min–max", "–",
+         lambda s, m: "–" if "efficiency_each_start" not in s else
+         f"{min(e for e in s['efficiency_each_start'][m] if e is not None):.2f}–"
+         f"{max(e for e in s['efficiency_each_start'][m] if e is not None):.2f}"),
         ("mean efficiency, legible runs within +15 % [n]", "–",
          lambda s, m: f"{fmt(s[m].get('efficiency_within_budget'))} [{s[m].get('headroom_scenes_within_budget', '–')}]"),
         ("L_hard legible where the ceiling reaches 1 [n]", "≥ 0.9",
@@ -245,8 +300,10 @@ def print_report(records: list[dict], meta: dict) -> dict:
     groups = {"random": [r for r in records if r["group"] == "random"],
               "paper": [r for r in records if r["group"] == "paper"]}
     summaries = {g: summarise(rs) for g, rs in groups.items() if rs}
+    starts = meta.get("starts", 1)
+    runs = "" if starts == 1 else f", {starts} starts per scene (σ = {100 * meta.get('sigma', 0.02):.0f} cm) averaged"
     print(f"# generalisation: sim_form={meta['sim_form']} {meta['form_kw']} {meta['weights_override']} seed "
-          f"{meta['seed']} scenes {meta['start']}–{meta['start'] + meta['n'] - 1}, commit {meta['commit']}, "
+          f"{meta['seed']} scenes {meta['start']}–{meta['start'] + meta['n'] - 1}{runs}, commit {meta['commit']}, "
           f"{meta['wall_s']:.0f} s")
     print(summary_table(summaries))
     print()
@@ -338,6 +395,10 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="WEIGHT=VALUE", help="override a weight")
     ap.add_argument("--planner", action="append", default=[], metavar="FIELD=VALUE",
                     help="set any PlannerConfig field on every scene (a number or a word; the baseline uses it too)")
+    ap.add_argument("--starts", type=int, default=1,
+                    help="runs per scene and planner: its own start and STARTS − 1 moved by N(0, σ²) per axis, "
+                         "averaged (default 1)")
+    ap.add_argument("--sigma", type=float, default=0.02, help="with --starts: the start jitter σ per axis, m (default 0.02)")
     ap.add_argument("--reuse", help="take baseline runs and ceilings from this earlier --out JSON")
     ap.add_argument("--out", help="write all records and summaries as JSON")
     ap.add_argument("--from-json", help="print the tables of an earlier --out file (runs nothing)")
@@ -345,6 +406,8 @@ def main(argv=None) -> int:
     ap.add_argument("--forms", nargs="+", metavar="OUT.json",
                     help="print one row per earlier --out file (forms side by side, random and paper groups; runs nothing)")
     args = ap.parse_args(argv)
+    if args.starts < 1 or not (args.sigma > 0):
+        ap.error("--starts must be ≥ 1 and --sigma > 0")
     for f in (args.forms or []) + [f for f in (args.from_json, args.compare, args.reuse) if f]:
         try:
             _read_out(f)
@@ -389,19 +452,26 @@ def main(argv=None) -> int:
     keys += [(args.seed, i) for i in range(args.start, args.start + args.n)]
     reuse = {}
     if args.reuse:
+        old = _read_out(args.reuse)["meta"]
+        if (old.get("starts", 1), old.get("sigma", 0.02)) != (args.starts, args.sigma):
+            print(f"bench_generalisation: --reuse {args.reuse}: its baseline runs are from {old.get('starts', 1)} "
+                  f"start(s), σ = {old.get('sigma', 0.02)} m; expected --starts {args.starts} --sigma {args.sigma}",
+                  file=sys.stderr)
+            return 2
         for r in _read_out(args.reuse)["records"]:
             reuse[r["scene"]] = r
     names = [k if isinstance(k, str) else f"random-s{k[0]}-{k[1]:03d}" for k in keys]
     jobs = [(k, reuse.get(nm), args.samples) for k, nm in zip(keys, names)]
+    shifts = _shifts(args.starts, args.sigma)
     t0 = time.perf_counter()
     if args.jobs > 1:
         import multiprocessing as mp
 
         with ProcessPoolExecutor(args.jobs, mp.get_context("spawn"), initializer=_init,
-                                 initargs=(form_kw, over)) as ex:
+                                 initargs=(form_kw, over, shifts)) as ex:
             records = list(ex.map(_work, jobs))
     else:
-        _init(form_kw, over)
+        _init(form_kw, over, shifts)
         records = []
         for j in jobs:
             records.append(_work(j))
@@ -410,6 +480,7 @@ def main(argv=None) -> int:
                   f"{r['baseline']['L']['dragan']['soft']:.3f} ceiling {r['ceiling']['dragan']['soft']:.3f} "
                   f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
     meta = {"commit": _commit(), "n": args.n, "seed": args.seed, "start": args.start, "samples": args.samples,
+            "starts": args.starts, "sigma": args.sigma,
             "sim_form": form_kw.get("sim_form", "default"), "form_kw": form_kw, "weights_override": over,
             "wall_s": time.perf_counter() - t0}
     summaries = print_report(records, meta)
