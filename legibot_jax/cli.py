@@ -198,8 +198,8 @@ def entry(argv: list[str] | None = None) -> NoReturn:
     thread with a forced unwind, libqi's ``catch (...)`` swallows it, and the C++ runtime aborts the
     process ("FATAL: exception not rethrown", status -6), after the command has already printed its
     result or its error. So, once ``qi`` is loaded, this flushes the standard streams and the logging
-    handlers and leaves with :func:`os._exit`, which skips finalisation: the exit status is the
-    command's whatever libqi's threads are doing. Every output file is closed by then (the commands
+    handlers and leaves with :func:`os._exit`, which skips finalisation, so the exit status is the
+    command's, whatever libqi's threads are doing. Every output file is closed by then (the commands
     write to a temporary name and rename it into place). Without ``qi`` it is a plain ``sys.exit``.
 
     Args:
