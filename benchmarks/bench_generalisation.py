@@ -126,7 +126,7 @@ def _run(scn, planner, weights) -> dict:
 _STATE: dict = {}
 
 
-def _init(planner_over, weight_over, shifts=None):
+def _init(planner_over, weight_over, shifts):
     import legibot_jax.cli as cli
     from legibot_jax.types import PlannerConfig
 
@@ -134,7 +134,7 @@ def _init(planner_over, weight_over, shifts=None):
     PlannerConfig(**planner_over)  # InputError naming planner.<field> before any work
     _STATE["planner"] = planner_over
     _STATE["over"] = weight_over
-    _STATE["shifts"] = np.zeros((1, 2)) if shifts is None else np.asarray(shifts, float)
+    _STATE["shifts"] = np.asarray(shifts, float)
 
 
 def _work(job):
